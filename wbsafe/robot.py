@@ -1,0 +1,620 @@
+"""``Robot``: a URDF arm as a Pinocchio model plus one capsule per link.
+
+One source of truth: the URDF. The Pinocchio model, the capsules (fitted to the URDF's
+own collision geometry) and the true collision geometry used for ground-truth distances
+are all built from it here.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import coal
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from wbsafe.capsules import (
+    Capsule,
+    LinkGeometry,
+    box_points,
+    capsule_points,
+    cylinder_points,
+    fit_cylinder_exact,
+    fit_link_capsule,
+    sphere_points,
+)
+from wbsafe.exceptions import NonFiniteError, RobotLoadError, ShapeError, UnknownFrameError
+from wbsafe.geometry import (
+    ObstaclePairs,
+    SelfPairs,
+    closest_points_between_segments,
+    closest_points_on_segments,
+    point_jacobians,
+    unit,
+)
+from wbsafe.robot_spec import (
+    CapsuleOverride,
+    RobotSpec,
+    example_robot_data_share,
+    read_robot_spec,
+    resolve_package_path,
+)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def as_vector(x: Any, n: int, name: str) -> FloatArray:
+    """``x`` as a finite float vector of length ``n``, or a clear ShapeError/NonFiniteError."""
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (n,):
+        raise ShapeError(f"{name} must have shape ({n},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+# ------------------------------------------------------------------------------ URDF checks
+def _check_urdf(path: Path, package_dirs: list[Path]) -> ET.Element:
+    if not path.exists():
+        raise RobotLoadError(f"URDF file {path} does not exist")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise RobotLoadError(f"URDF file {path} is not well-formed XML: {e}") from e
+    except OSError as e:
+        raise RobotLoadError(f"URDF file {path} cannot be read: {e}") from e
+    if root.tag != "robot":
+        raise RobotLoadError(f"URDF file {path}: expected a <robot> root element, got <{root.tag}>")
+    collisions = root.findall("./link/collision")
+    if not collisions:
+        raise RobotLoadError(
+            f"URDF file {path} has no <collision> geometry on any link; wbsafe fits its capsules "
+            "to the collision geometry, so the URDF must have some"
+        )
+    for mesh in root.findall("./link/collision/geometry/mesh"):
+        fn = mesh.get("filename", "")
+        resolved = resolve_package_path(fn, package_dirs)
+        if not resolved.is_absolute():
+            resolved = path.parent / resolved
+        if not resolved.exists():
+            raise RobotLoadError(
+                f"URDF file {path}: collision mesh {fn!r} not found (resolved to {resolved}); "
+                f"package_dirs were {[str(d) for d in package_dirs]}"
+            )
+    return root
+
+
+def _read_srdf_disabled(path: Path) -> set[frozenset[str]]:
+    if not path.exists():
+        raise RobotLoadError(f"SRDF file {path} does not exist")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise RobotLoadError(f"SRDF file {path} is not well-formed XML: {e}") from e
+    return {
+        frozenset((el.get("link1", ""), el.get("link2", "")))
+        for el in root.iter("disable_collisions")
+    }
+
+
+# ----------------------------------------------------------------------- link geometry
+def _geometry_points(go: Any) -> tuple[FloatArray, FloatArray, Capsule | None]:
+    """Hull points, true vertices and an exact capsule (in the geometry's own frame)."""
+    g = go.geometry
+    if isinstance(g, coal.Sphere):
+        c = np.zeros(3)
+        return sphere_points(c, g.radius), np.zeros((0, 3)), Capsule("", c, c, float(g.radius))
+    if isinstance(g, coal.Capsule):
+        h = float(g.halfLength)
+        cap = Capsule("", np.array([0.0, 0.0, -h]), np.array([0.0, 0.0, h]), float(g.radius))
+        return capsule_points(g.radius, h), np.zeros((0, 3)), cap
+    if isinstance(g, coal.Cylinder):
+        a, b, rho = fit_cylinder_exact(float(g.radius), 2.0 * float(g.halfLength))
+        return cylinder_points(g.radius, 2.0 * g.halfLength), np.zeros((0, 3)), Capsule("", a, b, rho)
+    if isinstance(g, coal.Box):
+        pts = box_points(np.asarray(g.halfSide))
+        return pts, pts, None
+    if isinstance(g, coal.BVHModelBase):
+        v = np.asarray(g.vertices(), dtype=float)
+        return v, v, None
+    if isinstance(g, coal.ConvexBase):
+        v = np.asarray(g.points(), dtype=float)
+        return v, v, None
+    raise RobotLoadError(f"collision geometry {go.name!r} has unsupported type {type(g).__name__}")
+
+
+def _transform_points(M: pin.SE3, pts: FloatArray) -> FloatArray:
+    return np.asarray(pts @ M.rotation.T + M.translation)
+
+
+@functools.lru_cache(maxsize=64)
+def _fit_cached(link: str, points_bytes: bytes, shape: tuple[int, int]) -> Capsule:
+    pts = np.frombuffer(points_bytes, dtype=float).reshape(shape)
+    return fit_link_capsule(link, LinkGeometry(pts, None, pts))
+
+
+@dataclass(frozen=True)
+class CapsuleFit:
+    """How a link's capsule was obtained (for reports): ``source`` is 'exact', 'fit' or 'override'."""
+
+    capsule: Capsule
+    source: str
+    hull_points: FloatArray
+    mesh_vertices: FloatArray
+
+
+# ------------------------------------------------------------------------------ Robot
+class Robot:
+    """A robot arm: Pinocchio model, capsules and self-collision pairs.
+
+    Build one with :meth:`from_urdf` (any URDF with collision geometry) or :meth:`load`
+    (a spec in ``wbsafe/robots/``). Per step, call :meth:`kinematics` once and read
+    distances and Jacobians from the returned :class:`KinematicState`.
+
+    Attributes:
+        name: robot name.
+        model, data: the Pinocchio model and data (joints listed in ``locked_joints`` removed).
+        collision_model: Pinocchio geometry model of the URDF's true collision geometry.
+        capsules: one :class:`Capsule` per link with collision geometry.
+        capsule_fits: per capsule, how it was fitted (for reports and tests).
+        self_collision_pairs: (S, 2) capsule index pairs checked for self-collision.
+        ee_frame: end-effector frame name.
+        home: (nq,) home configuration.
+        velocity_limit: (nv,) joint speed limits [rad/s or m/s].
+        lower, upper: (nq,) joint position limits.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        collision_model: pin.GeometryModel,
+        *,
+        name: str,
+        urdf_path: Path,
+        package_dirs: list[Path],
+        ee_frame: str | None,
+        home: Sequence[float] | None,
+        velocity_limits: Sequence[float] | None,
+        srdf_disabled: set[frozenset[str]],
+        capsule_overrides: Mapping[str, CapsuleOverride],
+        self_collision_disable: Sequence[tuple[str, str]] = (),
+        self_collision_enable: Sequence[tuple[str, str]] = (),
+    ) -> None:
+        self.name = name
+        self.model = model
+        self.data = model.createData()
+        self.collision_model = collision_model
+        self.collision_data = pin.GeometryData(collision_model)
+        self.urdf_path = urdf_path
+        self.package_dirs = package_dirs
+        self._frame_names = [f.name for f in model.frames]
+        self.ee_frame = self._pick_ee_frame(ee_frame)
+        self.ee_frame_id = model.getFrameId(self.ee_frame)
+        self.lower = np.array(model.lowerPositionLimit, dtype=float)
+        self.upper = np.array(model.upperPositionLimit, dtype=float)
+        q0 = pin.neutral(model) if home is None else as_vector(home, model.nq, "home configuration")
+        self.home = np.asarray(q0, dtype=float)
+        vl = np.array(model.velocityLimit, dtype=float)
+        if velocity_limits is not None:
+            vl = as_vector(velocity_limits, model.nv, "velocity_limits")
+        if np.any(vl <= 0) or not np.all(np.isfinite(vl)):
+            raise RobotLoadError(
+                f"{name}: joint speed limits must be positive and finite, got {vl}; "
+                "set velocity_limits in the robot spec"
+            )
+        self.velocity_limit = vl
+        self.capsule_fits = self._fit_capsules(capsule_overrides)
+        self.capsules = [f.capsule for f in self.capsule_fits]
+        self._prepare_capsule_arrays()
+        self.self_collision_pairs = self._self_pairs(srdf_disabled, self_collision_disable, self_collision_enable)
+
+    # ----------------------------------------------------------------- constructors
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | os.PathLike[str],
+        package_dirs: Sequence[str | os.PathLike[str]] | None = None,
+        srdf: str | os.PathLike[str] | None = None,
+        ee_frame: str | None = None,
+        *,
+        locked_joints: Mapping[str, float] | None = None,
+        home: Sequence[float] | None = None,
+        velocity_limits: Sequence[float] | None = None,
+        capsule_overrides: Mapping[str, CapsuleOverride] | None = None,
+        self_collision_disable: Sequence[tuple[str, str]] = (),
+        self_collision_enable: Sequence[tuple[str, str]] = (),
+        name: str | None = None,
+    ) -> Robot:
+        """Build a robot from a URDF file; no hand-written spec needed.
+
+        Args:
+            path: URDF file.
+            package_dirs: folders that resolve ``package://`` URIs (default: the
+                example-robot-data share folder and the URDF's folder).
+            srdf: optional SRDF whose ``disable_collisions`` pairs are not checked.
+            ee_frame: end-effector frame (default: the last frame of the model).
+            locked_joints: joints to remove from the model, at the given values.
+            home: home configuration (default: the neutral configuration).
+            velocity_limits: (nv,) joint speed limits (default: the URDF's).
+            capsule_overrides: per-link capsule replacements.
+        """
+        path = Path(path)
+        dirs = [Path(d) for d in package_dirs] if package_dirs else []
+        if not dirs:
+            try:
+                dirs.append(example_robot_data_share())
+            except RobotLoadError:
+                pass
+            dirs.append(path.parent)
+        _check_urdf(path, dirs)
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+            geom = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION, package_dirs=[str(d) for d in dirs])
+        except (RuntimeError, ValueError) as e:
+            raise RobotLoadError(f"Pinocchio could not build a model from URDF {path}: {e}") from e
+        if locked_joints:
+            model, geom = cls._lock(model, geom, dict(locked_joints), path)
+        disabled = _read_srdf_disabled(Path(srdf)) if srdf is not None else set()
+        return cls(
+            model,
+            geom,
+            name=name or model.name or path.stem,
+            urdf_path=path,
+            package_dirs=dirs,
+            ee_frame=ee_frame,
+            home=home,
+            velocity_limits=velocity_limits,
+            srdf_disabled=disabled,
+            capsule_overrides=capsule_overrides or {},
+            self_collision_disable=self_collision_disable,
+            self_collision_enable=self_collision_enable,
+        )
+
+    @classmethod
+    def from_spec(cls, spec: RobotSpec) -> Robot:
+        """Build a robot from a validated :class:`RobotSpec`."""
+        dirs = [example_robot_data_share()]
+        if spec.source is not None:
+            dirs.append(spec.source.parent)
+        srdf = spec.srdf_path(dirs)
+        return cls.from_urdf(
+            spec.urdf_path(dirs),
+            package_dirs=dirs,
+            srdf=srdf,
+            ee_frame=spec.ee_frame,
+            locked_joints=spec.locked_joints,
+            home=spec.home,
+            velocity_limits=spec.velocity_limits,
+            capsule_overrides=spec.capsules,
+            self_collision_disable=spec.self_collision_disable,
+            self_collision_enable=spec.self_collision_enable,
+            name=spec.name,
+        )
+
+    @classmethod
+    def load(cls, name: str) -> Robot:
+        """Load a shipped robot by name (``panda``, ``ur3``, ...) or a spec file by path.
+
+        Results are cached per process: the capsule fit runs once per robot.
+        """
+        return _load_cached(str(name))
+
+    @staticmethod
+    def _lock(model: pin.Model, geom: pin.GeometryModel, locked: dict[str, float], path: Path) -> tuple[pin.Model, pin.GeometryModel]:
+        q_ref = pin.neutral(model)
+        ids = []
+        for jname, value in locked.items():
+            if not model.existJointName(jname):
+                names = [model.names[i] for i in range(1, model.njoints)]
+                raise UnknownFrameError(f"{path}: locked joint {jname!r} is not a joint of the model; joints are {names}")
+            jid = model.getJointId(jname)
+            q_ref[model.joints[jid].idx_q] = value
+            ids.append(jid)
+        reduced, geoms = pin.buildReducedModel(model, [geom], ids, q_ref)
+        return reduced, geoms[0]
+
+    # ----------------------------------------------------------------- properties
+    @property
+    def nq(self) -> int:
+        """Size of the configuration vector."""
+        return int(self.model.nq)
+
+    @property
+    def nv(self) -> int:
+        """Size of the velocity vector (= number of controls ``u``)."""
+        return int(self.model.nv)
+
+    @property
+    def frame_names(self) -> list[str]:
+        """Names of every Pinocchio frame (links, joints, fixed frames)."""
+        return list(self._frame_names)
+
+    def frame_id(self, frame: str) -> int:
+        """Pinocchio id of ``frame``; :class:`UnknownFrameError` listing the frames if absent."""
+        if frame not in self._frame_names:
+            raise UnknownFrameError(f"unknown frame {frame!r} for robot {self.name}; frames are {self._frame_names}")
+        return int(self.model.getFrameId(frame))
+
+    def _pick_ee_frame(self, ee_frame: str | None) -> str:
+        if ee_frame is None:
+            return self._frame_names[-1]
+        self.frame_id(ee_frame)
+        return ee_frame
+
+    # ----------------------------------------------------------------- capsules
+    def _link_geometry(self) -> dict[str, tuple[list[FloatArray], list[FloatArray], list[Capsule | None], int]]:
+        per_link: dict[str, tuple[list[FloatArray], list[FloatArray], list[Capsule | None], int]] = {}
+        for go in self.collision_model.geometryObjects:
+            frame = self.model.frames[go.parentFrame]
+            link = frame.name
+            # geometry placement is relative to the parent joint; capsules live in the link frame
+            geom_to_link = frame.placement.inverse() * go.placement
+            pts, verts, exact = _geometry_points(go)
+            entry = per_link.setdefault(link, ([], [], [], int(go.parentFrame)))
+            entry[0].append(_transform_points(geom_to_link, pts))
+            entry[1].append(_transform_points(geom_to_link, verts) if len(verts) else verts)
+            if exact is not None:
+                exact = Capsule(link, _transform_points(geom_to_link, exact.a[None])[0],
+                                _transform_points(geom_to_link, exact.b[None])[0], exact.radius)
+            entry[2].append(exact)
+        return per_link
+
+    def _fit_capsules(self, overrides: Mapping[str, CapsuleOverride]) -> list[CapsuleFit]:
+        unknown = set(overrides) - set(self._frame_names)
+        if unknown:
+            raise UnknownFrameError(f"capsule override for unknown link {sorted(unknown)[0]!r}; frames are {self._frame_names}")
+        fits = []
+        for link, (pts_list, vert_list, exacts, _fid) in self._link_geometry().items():
+            ov = overrides.get(link, CapsuleOverride())
+            if ov.skip:
+                continue
+            pts = np.vstack(pts_list)
+            verts = np.vstack(vert_list) if vert_list else np.zeros((0, 3))
+            if ov.a is not None and ov.b is not None and ov.radius is not None:
+                cap, source = Capsule(link, np.array(ov.a), np.array(ov.b), ov.radius), "override"
+            elif len(exacts) == 1 and exacts[0] is not None:
+                cap, source = exacts[0], "exact"
+            else:
+                cap, source = _fit_cached(link, np.ascontiguousarray(pts).tobytes(), pts.shape), "fit"
+            if ov.inflate:
+                cap = Capsule(link, cap.a, cap.b, cap.radius + ov.inflate)
+            fits.append(CapsuleFit(cap, source, pts, verts))
+        return fits
+
+    def _prepare_capsule_arrays(self) -> None:
+        """Capsule end points in their parent joint frames, for fast per-step transforms."""
+        K = len(self.capsules)
+        self._cap_joint = np.zeros(K, dtype=int)
+        self._cap_a_joint = np.zeros((K, 3))
+        self._cap_b_joint = np.zeros((K, 3))
+        self._cap_frame = np.zeros(K, dtype=int)
+        for k, cap in enumerate(self.capsules):
+            fid = self.model.getFrameId(cap.link)
+            frame = self.model.frames[fid]
+            self._cap_frame[k] = fid
+            self._cap_joint[k] = frame.parentJoint
+            self._cap_a_joint[k] = frame.placement.act(cap.a)
+            self._cap_b_joint[k] = frame.placement.act(cap.b)
+        self.capsule_radius = np.array([c.radius for c in self.capsules])
+        #: True for capsules on the fixed base (their Jacobian is zero: no control acts on them)
+        self.capsule_fixed = self._cap_joint == 0
+        self._joints_used = np.unique(self._cap_joint)
+
+    def _self_pairs(
+        self,
+        srdf_disabled: set[frozenset[str]],
+        extra_disable: Sequence[tuple[str, str]],
+        extra_enable: Sequence[tuple[str, str]],
+    ) -> IntArray:
+        """All capsule pairs except adjacent links, SRDF-disabled pairs and pairs that overlap at home."""
+        parents = [int(p) for p in self.model.parents]
+        disabled = set(srdf_disabled) | {frozenset(p) for p in extra_disable}
+        enabled = {frozenset(p) for p in extra_enable}
+        pairs = []
+        K = len(self.capsules)
+        for i in range(K):
+            for j in range(i + 1, K):
+                ji, jj = int(self._cap_joint[i]), int(self._cap_joint[j])
+                key = frozenset((self.capsules[i].link, self.capsules[j].link))
+                adjacent = ji == jj or parents[ji] == jj or parents[jj] == ji
+                if key in enabled or not (adjacent or key in disabled):
+                    pairs.append((i, j))
+        arr = np.array(pairs, dtype=int).reshape(-1, 2)
+        if len(arr):
+            # fitted capsules are fatter than the meshes: pairs already overlapping at the
+            # home configuration would make the filter infeasible from the start
+            st = self.kinematics(self.home)
+            d = st._self_distances(arr)
+            keep = (d > 0.0) | np.array([frozenset((self.capsules[i].link, self.capsules[j].link)) in enabled for i, j in arr])
+            arr = arr[keep]
+        return arr
+
+    # ----------------------------------------------------------------- kinematics
+    def check_q(self, q: Any) -> FloatArray:
+        """``q`` as a validated (nq,) float array."""
+        return as_vector(q, self.nq, "q (joint configuration)")
+
+    def kinematics(self, q: Any) -> KinematicState:
+        """Forward kinematics and joint Jacobians at ``q`` (nq,), computed once."""
+        return KinematicState(self, self.check_q(q))
+
+    def frame_placement(self, q: Any, frame: str | None = None) -> pin.SE3:
+        """World placement of ``frame`` (default: the end effector) at ``q``."""
+        fid = self.ee_frame_id if frame is None else self.frame_id(frame)
+        qv = self.check_q(q)
+        pin.forwardKinematics(self.model, self.data, qv)
+        return pin.updateFramePlacement(self.model, self.data, fid).copy()
+
+    def random_configuration(self, rng: np.random.Generator) -> FloatArray:
+        """A uniformly random configuration within the (finite-clipped) joint limits."""
+        lo = np.maximum(self.lower, -np.pi)
+        hi = np.minimum(self.upper, np.pi)
+        return np.asarray(rng.uniform(lo, hi))
+
+    def true_distances(self, q: Any, centres: FloatArray, radii: FloatArray) -> FloatArray:
+        """Distances (L, m) between each link's true collision geometry and each sphere [m].
+
+        Uses Coal on the URDF's own collision geometry (meshes where it has them); a link
+        made of several geometries takes the minimum. Penetrating pairs report a value
+        <= 0 (Coal's distance for meshes is not signed inside). Rows follow ``capsules``.
+        """
+        qv = self.check_q(q)
+        C = np.atleast_2d(np.asarray(centres, dtype=float))
+        R = np.atleast_1d(np.asarray(radii, dtype=float))
+        pin.updateGeometryPlacements(self.model, self.data, self.collision_model, self.collision_data, qv)
+        link_row = {c.link: k for k, c in enumerate(self.capsules)}
+        out = np.full((len(self.capsules), len(C)), np.inf)
+        req = coal.DistanceRequest()
+        res = coal.DistanceResult()
+        spheres = [coal.Sphere(float(r)) for r in R]
+        for gi, go in enumerate(self.collision_model.geometryObjects):
+            link = self.model.frames[go.parentFrame].name
+            if link not in link_row:
+                continue
+            M = self.collision_data.oMg[gi]
+            T1 = coal.Transform3s(M.rotation, M.translation)
+            for j in range(len(C)):
+                res.clear()
+                coal.distance(go.geometry, T1, spheres[j], coal.Transform3s(np.eye(3), C[j]), req, res)
+                out[link_row[link], j] = min(out[link_row[link], j], res.min_distance)
+        return out
+
+    def describe(self) -> str:
+        """A capsule table: link, source, radius, length, volume ratio to the hull."""
+        from wbsafe.capsules import convex_hull_volume
+
+        lines = [f"{self.name}: nq={self.nq} nv={self.nv} ee_frame={self.ee_frame} urdf={self.urdf_path}",
+                 f"{'link':24s} {'fit':8s} {'radius [m]':>10s} {'length [m]':>10s} {'vol/hull':>8s}"]
+        for f in self.capsule_fits:
+            hv = convex_hull_volume(f.hull_points)
+            ratio = f"{f.capsule.volume / hv:8.2f}" if hv > 0 else "     n/a"
+            lines.append(f"{f.capsule.link:24s} {f.source:8s} {f.capsule.radius:10.4f} {f.capsule.length:10.4f} {ratio}")
+        lines.append(f"self-collision pairs: {len(self.self_collision_pairs)}")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, nq={self.nq}, capsules={len(self.capsules)})"
+
+
+@functools.lru_cache(maxsize=16)
+def _load_cached(name: str) -> Robot:
+    return Robot.from_spec(read_robot_spec(name))
+
+
+class KinematicState:
+    """Kinematics of one configuration: capsule end points and joint Jacobians.
+
+    Everything per step is derived from this object, so FK and Jacobians run once.
+
+    Attributes:
+        q: (nq,) configuration.
+        a, b: (K, 3) capsule segment end points, world [m].
+        origins: (K, 3) world position of each capsule's parent joint.
+        J6: (K, 6, nv) world-aligned Jacobians of each capsule's parent joint.
+    """
+
+    def __init__(self, robot: Robot, q: FloatArray) -> None:
+        self.robot = robot
+        self.q = q
+        model, data = robot.model, robot.data
+        pin.computeJointJacobians(model, data, q)
+        nj = model.njoints
+        R = np.empty((nj, 3, 3))
+        t = np.empty((nj, 3))
+        J6 = np.zeros((nj, 6, model.nv))
+        for j in robot._joints_used:
+            M = data.oMi[int(j)]
+            R[j] = M.rotation
+            t[j] = M.translation
+            if j > 0:
+                J6[j] = pin.getJointJacobian(model, data, int(j), pin.LOCAL_WORLD_ALIGNED)
+        cj = robot._cap_joint
+        self.origins = t[cj]
+        self.a = np.einsum("kij,kj->ki", R[cj], robot._cap_a_joint) + self.origins
+        self.b = np.einsum("kij,kj->ki", R[cj], robot._cap_b_joint) + self.origins
+        self.J6 = J6[cj]
+
+    def ee_placement(self) -> pin.SE3:
+        """World placement of the end-effector frame."""
+        return pin.updateFramePlacement(self.robot.model, self.robot.data, self.robot.ee_frame_id).copy()
+
+    def obstacle_pairs(
+        self,
+        centres: Any,
+        radii: Any,
+        max_distance: float = np.inf,
+        include_fixed: bool = True,
+    ) -> ObstaclePairs:
+        """Every capsule–sphere pair at once.
+
+        Args:
+            centres: (m, 3) obstacle centres, world [m].
+            radii: (m,) obstacle radii [m].
+            max_distance: keep only pairs with surface distance below this [m].
+            include_fixed: keep capsules on the fixed base (zero Jacobian).
+
+        Returns:
+            :class:`ObstaclePairs`, ordered capsule-major.
+        """
+        C = np.asarray(centres, dtype=float).reshape(-1, 3)
+        Rr = np.asarray(radii, dtype=float).reshape(-1)
+        if Rr.shape[0] != C.shape[0]:
+            raise ShapeError(f"radii must have shape ({C.shape[0]},) to match centres, got {Rr.shape}")
+        if not (np.all(np.isfinite(C)) and np.all(np.isfinite(Rr))):
+            raise NonFiniteError("obstacle centres and radii must be finite")
+        K, m = len(self.a), len(C)
+        kk = np.repeat(np.arange(K), m)
+        jj = np.tile(np.arange(m), K)
+        if not include_fixed:
+            keep = ~self.robot.capsule_fixed[kk]
+            kk, jj = kk[keep], jj[keep]
+        c = C[jj]
+        p, _ = closest_points_on_segments(c, self.a[kk], self.b[kk])
+        n, centre_dist = unit(p - c)
+        rk = self.robot.capsule_radius[kk]
+        d_s = rk + Rr[jj]
+        dist = centre_dist - d_s
+        sel = dist < max_distance
+        if not np.all(sel):
+            kk, jj, c, p, n, rk, d_s, dist = kk[sel], jj[sel], c[sel], p[sel], n[sel], rk[sel], d_s[sel], dist[sel]
+        J = point_jacobians(p, self.origins[kk], self.J6[kk])
+        return ObstaclePairs(
+            capsule=kk,
+            obstacle=jj,
+            distance=dist,
+            p=p,
+            normal=n,
+            point_link=p - rk[:, None] * n,
+            point_obstacle=c + (d_s - rk)[:, None] * n,
+            d_s=d_s,
+            J=J,
+        )
+
+    def _self_distances(self, pairs: IntArray) -> FloatArray:
+        i, j = pairs[:, 0], pairs[:, 1]
+        p1, p2 = closest_points_between_segments(self.a[i], self.b[i], self.a[j], self.b[j])
+        rr = self.robot.capsule_radius
+        return np.asarray(np.linalg.norm(p1 - p2, axis=1) - rr[i] - rr[j])
+
+    def self_pairs(self, max_distance: float = np.inf) -> SelfPairs:
+        """The robot's self-collision pairs (capsule–capsule), within ``max_distance`` [m]."""
+        pairs = self.robot.self_collision_pairs
+        i, j = pairs[:, 0], pairs[:, 1]
+        p1, p2 = closest_points_between_segments(self.a[i], self.b[i], self.a[j], self.b[j])
+        n, cd = unit(p1 - p2)
+        rr = self.robot.capsule_radius
+        dist = cd - rr[i] - rr[j]
+        sel = dist < max_distance
+        pairs, i, j, p1, p2, n, dist = pairs[sel], i[sel], j[sel], p1[sel], p2[sel], n[sel], dist[sel]
+        J1 = point_jacobians(p1, self.origins[i], self.J6[i])
+        J2 = point_jacobians(p2, self.origins[j], self.J6[j])
+        grad = np.einsum("si,sij->sj", n, J1 - J2)
+        return SelfPairs(pair=pairs, distance=dist, p1=p1, p2=p2, normal=n, J1=J1, J2=J2, gradient=grad)
