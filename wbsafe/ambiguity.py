@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -81,10 +81,7 @@ def validate_covariance(cov: ArrayLike, name: str = "cov") -> NDArray[np.float64
         )
     lam_min = float(np.linalg.eigvalsh(arr)[0])
     if lam_min < -_PSD_RTOL * scale:
-        raise CovarianceError(
-            f"{name} must be symmetric positive semi-definite; smallest eigenvalue is "
-            f"{lam_min:.6g}"
-        )
+        raise CovarianceError(f"{name} must be symmetric positive semi-definite; smallest eigenvalue is {lam_min:.6g}")
     return arr
 
 
@@ -173,9 +170,7 @@ class SurrogateSet:
     lam_xi_lo: float
     lam_v_lo: float
 
-    def contains(
-        self, mean_shift: ArrayLike, cov: ArrayLike, rtol: float = 1e-9
-    ) -> bool:
+    def contains(self, mean_shift: ArrayLike, cov: ArrayLike, rtol: float = 1e-9) -> bool:
         """Whether ``N(mu + mean_shift, cov)`` lies in this set (up to ``rtol``).
 
         Args:
@@ -186,9 +181,7 @@ class SurrogateSet:
         dm = np.asarray(mean_shift, dtype=np.float64)
         s = validate_covariance(cov)
         if dm.shape != (6,) or s.shape != (6, 6):
-            raise ShapeError(
-                f"mean_shift must have shape (6,) and cov (6, 6); got {dm.shape} and {s.shape}"
-            )
+            raise ShapeError(f"mean_shift must have shape (6,) and cov (6, 6); got {dm.shape} and {s.shape}")
         if self.mode == "joint":
             lam = np.linalg.eigvalsh(s)
             return bool(
@@ -210,25 +203,24 @@ class SurrogateSet:
 
 def _check_mode(mode: str) -> AmbiguityMode:
     if mode not in AMBIGUITY_MODES:
-        raise ParameterError(
-            f"ambiguity mode must be one of {', '.join(map(repr, AMBIGUITY_MODES))}; "
-            f"got {mode!r}"
-        )
+        raise ParameterError(f"ambiguity mode must be one of {', '.join(map(repr, AMBIGUITY_MODES))}; got {mode!r}")
     return mode  # type: ignore[return-value]
 
 
 def _bounds_from_eigs(
-    lam_min: NDArray[np.float64], lam_max: NDArray[np.float64], r: NDArray[np.float64]
+    lam_min: NDArray[np.floating[Any]],
+    lam_max: NDArray[np.floating[Any]],
+    r: NDArray[np.floating[Any]],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Vectorised eq. 13-14 from precomputed extreme eigenvalues."""
     s_min = np.sqrt(np.maximum(lam_min, 0.0))
     s_max = np.sqrt(np.maximum(lam_max, 0.0))
-    return np.maximum(s_min - r, 0.0) ** 2, (s_max + r) ** 2
+    lo = np.maximum(s_min - r, 0.0) ** 2
+    hi = (s_max + r) ** 2
+    return lo.astype(np.float64, copy=False), hi.astype(np.float64, copy=False)
 
 
-def surrogate_arrays(
-    covs: NDArray[np.float64], kappa: float, mode: AmbiguityMode
-) -> dict[str, NDArray[np.float64]]:
+def surrogate_arrays(covs: NDArray[np.float64], kappa: float, mode: AmbiguityMode) -> dict[str, NDArray[np.float64]]:
     """Surrogate-set constants of a stack of beliefs at once (no validation).
 
     This is the per-step hot path of the barriers: one batched ``eigvalsh`` per block
@@ -348,8 +340,7 @@ def gaussian_w2(mu1: ArrayLike, S1: ArrayLike, mu2: ArrayLike, S2: ArrayLike) ->
     n = a.shape[0]
     if m1.shape != (n,) or m2.shape != (n,) or b.shape != (n, n):
         raise ShapeError(
-            f"mu1, mu2 must have shape ({n},) and S2 ({n}, {n}) to match S1; got "
-            f"{m1.shape}, {m2.shape} and {b.shape}"
+            f"mu1, mu2 must have shape ({n},) and S2 ({n}, {n}) to match S1; got {m1.shape}, {m2.shape} and {b.shape}"
         )
     if not (np.all(np.isfinite(m1)) and np.all(np.isfinite(m2))):
         raise NonFiniteError("mu1 and mu2 must be finite")

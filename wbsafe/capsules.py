@@ -213,7 +213,7 @@ def _basis(axis: FloatArray) -> tuple[FloatArray, FloatArray]:
     helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(axis, helper)
     e1 /= np.linalg.norm(e1)
-    return e1, np.cross(axis, e1)
+    return np.asarray(e1, dtype=float), np.asarray(np.cross(axis, e1), dtype=float)
 
 
 _RADIUS_FACTORS = np.linspace(1.0, 1.6, 61)
@@ -270,8 +270,12 @@ def fit_capsule_to_points(points: FloatArray, link: str = "") -> Capsule:
         cost,
         np.zeros(2),
         method="Nelder-Mead",
-        options={"xatol": 1e-4, "fatol": 1e-12, "maxfev": 80,
-                 "initial_simplex": [[0.0, 0.0], [0.05, 0.0], [0.0, 0.05]]},
+        options={
+            "xatol": 1e-4,
+            "fatol": 1e-12,
+            "maxfev": 80,
+            "initial_simplex": [[0.0, 0.0], [0.05, 0.0], [0.0, 0.05]],
+        },
     )
     axis = best_axis + res.x[0] * e1 + res.x[1] * e2 if res.fun < min(volumes) else best_axis
     _, a, b, radius = _fit_along_axis(pts, axis)

@@ -99,10 +99,7 @@ def _read_srdf_disabled(path: Path) -> set[frozenset[str]]:
         root = ET.parse(path).getroot()
     except ET.ParseError as e:
         raise RobotLoadError(f"SRDF file {path} is not well-formed XML: {e}") from e
-    return {
-        frozenset((el.get("link1", ""), el.get("link2", "")))
-        for el in root.iter("disable_collisions")
-    }
+    return {frozenset((el.get("link1", ""), el.get("link2", ""))) for el in root.iter("disable_collisions")}
 
 
 # ----------------------------------------------------------------------- link geometry
@@ -197,7 +194,7 @@ class Robot:
         self.package_dirs = package_dirs
         self._frame_names = [f.name for f in model.frames]
         self.ee_frame = self._pick_ee_frame(ee_frame)
-        self.ee_frame_id = model.getFrameId(self.ee_frame)
+        self.ee_frame_id = self.frame_id(self.ee_frame)
         self.lower = np.array(model.lowerPositionLimit, dtype=float)
         self.upper = np.array(model.upperPositionLimit, dtype=float)
         q0 = pin.neutral(model) if home is None else as_vector(home, model.nq, "home configuration")
@@ -308,13 +305,17 @@ class Robot:
         return _load_cached(str(name))
 
     @staticmethod
-    def _lock(model: pin.Model, geom: pin.GeometryModel, locked: dict[str, float], path: Path) -> tuple[pin.Model, pin.GeometryModel]:
+    def _lock(
+        model: pin.Model, geom: pin.GeometryModel, locked: dict[str, float], path: Path
+    ) -> tuple[pin.Model, pin.GeometryModel]:
         q_ref = pin.neutral(model)
         ids = []
         for jname, value in locked.items():
             if not model.existJointName(jname):
                 names = [model.names[i] for i in range(1, model.njoints)]
-                raise UnknownFrameError(f"{path}: locked joint {jname!r} is not a joint of the model; joints are {names}")
+                raise UnknownFrameError(
+                    f"{path}: locked joint {jname!r} is not a joint of the model; joints are {names}"
+                )
             jid = model.getJointId(jname)
             q_ref[model.joints[jid].idx_q] = value
             ids.append(jid)
@@ -338,10 +339,19 @@ class Robot:
         return list(self._frame_names)
 
     def frame_id(self, frame: str) -> int:
-        """Pinocchio id of ``frame``; :class:`UnknownFrameError` listing the frames if absent."""
-        if frame not in self._frame_names:
+        """Pinocchio id of ``frame``; :class:`UnknownFrameError` listing the frames if absent.
+
+        A name shared by several frames (a link and a joint, say) resolves to the link
+        (BODY), then to an operational frame, then to the first match.
+        """
+        matches = [i for i, n in enumerate(self._frame_names) if n == frame]
+        if not matches:
             raise UnknownFrameError(f"unknown frame {frame!r} for robot {self.name}; frames are {self._frame_names}")
-        return int(self.model.getFrameId(frame))
+        for ftype in (pin.FrameType.BODY, pin.FrameType.OP_FRAME):
+            for i in matches:
+                if self.model.frames[i].type == ftype:
+                    return i
+        return matches[0]
 
     def _pick_ee_frame(self, ee_frame: str | None) -> str:
         if ee_frame is None:
@@ -362,17 +372,24 @@ class Robot:
             entry[0].append(_transform_points(geom_to_link, pts))
             entry[1].append(_transform_points(geom_to_link, verts) if len(verts) else verts)
             if exact is not None:
-                exact = Capsule(link, _transform_points(geom_to_link, exact.a[None])[0],
-                                _transform_points(geom_to_link, exact.b[None])[0], exact.radius)
+                exact = Capsule(
+                    link,
+                    _transform_points(geom_to_link, exact.a[None])[0],
+                    _transform_points(geom_to_link, exact.b[None])[0],
+                    exact.radius,
+                )
             entry[2].append(exact)
         return per_link
 
     def _fit_capsules(self, overrides: Mapping[str, CapsuleOverride]) -> list[CapsuleFit]:
         unknown = set(overrides) - set(self._frame_names)
         if unknown:
-            raise UnknownFrameError(f"capsule override for unknown link {sorted(unknown)[0]!r}; frames are {self._frame_names}")
+            raise UnknownFrameError(
+                f"capsule override for unknown link {sorted(unknown)[0]!r}; frames are {self._frame_names}"
+            )
         fits = []
-        for link, (pts_list, vert_list, exacts, _fid) in self._link_geometry().items():
+        self._capsule_frame_ids: list[int] = []
+        for link, (pts_list, vert_list, exacts, fid) in self._link_geometry().items():
             ov = overrides.get(link, CapsuleOverride())
             if ov.skip:
                 continue
@@ -387,6 +404,7 @@ class Robot:
             if ov.inflate:
                 cap = Capsule(link, cap.a, cap.b, cap.radius + ov.inflate)
             fits.append(CapsuleFit(cap, source, pts, verts))
+            self._capsule_frame_ids.append(fid)
         return fits
 
     def _prepare_capsule_arrays(self) -> None:
@@ -397,7 +415,7 @@ class Robot:
         self._cap_b_joint = np.zeros((K, 3))
         self._cap_frame = np.zeros(K, dtype=int)
         for k, cap in enumerate(self.capsules):
-            fid = self.model.getFrameId(cap.link)
+            fid = self._capsule_frame_ids[k]
             frame = self.model.frames[fid]
             self._cap_frame[k] = fid
             self._cap_joint[k] = frame.parentJoint
@@ -433,7 +451,9 @@ class Robot:
             # home configuration would make the filter infeasible from the start
             st = self.kinematics(self.home)
             d = st._self_distances(arr)
-            keep = (d > 0.0) | np.array([frozenset((self.capsules[i].link, self.capsules[j].link)) in enabled for i, j in arr])
+            keep = (d > 0.0) | np.array(
+                [frozenset((self.capsules[i].link, self.capsules[j].link)) in enabled for i, j in arr]
+            )
             arr = arr[keep]
         return arr
 
@@ -454,10 +474,22 @@ class Robot:
         return pin.updateFramePlacement(self.model, self.data, fid).copy()
 
     def random_configuration(self, rng: np.random.Generator) -> FloatArray:
-        """A uniformly random configuration within the (finite-clipped) joint limits."""
-        lo = np.maximum(self.lower, -np.pi)
-        hi = np.minimum(self.upper, np.pi)
-        return np.asarray(rng.uniform(lo, hi))
+        """A uniformly random configuration within the joint limits (angles clipped to ±pi).
+
+        Continuous joints (Pinocchio's cos/sin parametrisation, nq = 2) get a uniform angle.
+        """
+        q = np.array(pin.neutral(self.model), dtype=float)
+        for j in range(1, self.model.njoints):
+            jm = self.model.joints[j]
+            iq = jm.idx_q
+            if jm.nq == 1:
+                lo = max(self.lower[iq], -np.pi)
+                hi = min(self.upper[iq], np.pi)
+                q[iq] = rng.uniform(lo, hi)
+            elif jm.nq == 2 and jm.nv == 1:
+                th = rng.uniform(-np.pi, np.pi)
+                q[iq : iq + 2] = (np.cos(th), np.sin(th))
+        return q
 
     def true_distances(self, q: Any, centres: FloatArray, radii: FloatArray) -> FloatArray:
         """Distances (L, m) between each link's true collision geometry and each sphere [m].
@@ -491,12 +523,16 @@ class Robot:
         """A capsule table: link, source, radius, length, volume ratio to the hull."""
         from wbsafe.capsules import convex_hull_volume
 
-        lines = [f"{self.name}: nq={self.nq} nv={self.nv} ee_frame={self.ee_frame} urdf={self.urdf_path}",
-                 f"{'link':24s} {'fit':8s} {'radius [m]':>10s} {'length [m]':>10s} {'vol/hull':>8s}"]
+        lines = [
+            f"{self.name}: nq={self.nq} nv={self.nv} ee_frame={self.ee_frame} urdf={self.urdf_path}",
+            f"{'link':24s} {'fit':8s} {'radius [m]':>10s} {'length [m]':>10s} {'vol/hull':>8s}",
+        ]
         for f in self.capsule_fits:
             hv = convex_hull_volume(f.hull_points)
             ratio = f"{f.capsule.volume / hv:8.2f}" if hv > 0 else "     n/a"
-            lines.append(f"{f.capsule.link:24s} {f.source:8s} {f.capsule.radius:10.4f} {f.capsule.length:10.4f} {ratio}")
+            lines.append(
+                f"{f.capsule.link:24s} {f.source:8s} {f.capsule.radius:10.4f} {f.capsule.length:10.4f} {ratio}"
+            )
         lines.append(f"self-collision pairs: {len(self.self_collision_pairs)}")
         return "\n".join(lines)
 

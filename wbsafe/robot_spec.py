@@ -93,8 +93,18 @@ class RobotSpec:
         return None if self.srdf is None else resolve_package_path(self.srdf, package_dirs)
 
 
-_TOP_KEYS = {"name", "urdf", "srdf", "ee_frame", "home", "locked_joints", "velocity_limits",
-             "capsules", "self_collision", "description"}
+_TOP_KEYS = {
+    "name",
+    "urdf",
+    "srdf",
+    "ee_frame",
+    "home",
+    "locked_joints",
+    "velocity_limits",
+    "capsules",
+    "self_collision",
+    "description",
+}
 _CAPSULE_KEYS = {"a", "b", "radius", "inflate", "skip"}
 
 

@@ -1,0 +1,360 @@
+"""Robot model: loading, forward kinematics, distances, Jacobians, bad input."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import coal
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from wbsafe.exceptions import (
+    ConfigError,
+    NonFiniteError,
+    RobotLoadError,
+    ShapeError,
+    UnknownFrameError,
+    UnknownRobotError,
+    WbsafeError,
+)
+from wbsafe.robot import Robot
+
+
+# ----------------------------------------------------------------- independent URDF FK
+def _origin(el):
+    o = el.find("origin")
+    xyz = np.array([float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()])
+    rpy = np.array([float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()])
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()  # URDF: fixed-axis roll, pitch, yaw
+    T[:3, 3] = xyz
+    return T
+
+
+def urdf_link_transforms(urdf: Path, joint_values: dict[str, float]) -> dict[str, np.ndarray]:
+    """World transform of every link, straight from the URDF's joint tree (no Pinocchio)."""
+    root = ET.parse(urdf).getroot()
+    joints = root.findall("joint")
+    children = {j.find("child").get("link") for j in joints}
+    base = next(link.get("name") for link in root.findall("link") if link.get("name") not in children)
+    out = {base: np.eye(4)}
+    pending = list(joints)
+    while pending:
+        for j in list(pending):
+            parent = j.find("parent").get("link")
+            if parent not in out:
+                continue
+            T = out[parent] @ _origin(j)
+            kind = j.get("type")
+            axis_el = j.find("axis")
+            axis = np.array([float(v) for v in (axis_el.get("xyz") if axis_el is not None else "1 0 0").split()])
+            val = joint_values.get(j.get("name"), 0.0)
+            M = np.eye(4)
+            if kind in ("revolute", "continuous"):
+                M[:3, :3] = Rotation.from_rotvec(axis / np.linalg.norm(axis) * val).as_matrix()
+            elif kind == "prismatic":
+                M[:3, 3] = axis * val
+            out[j.find("child").get("link")] = T @ M
+            pending.remove(j)
+    return out
+
+
+def test_capsule_fk_agrees_with_the_urdf(robot, rng):
+    locked = {"panda": {"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02}}.get(robot.name, {})
+    for _ in range(20):
+        q = robot.random_configuration(rng)
+        vals = dict(locked)
+        for j in range(1, robot.model.njoints):
+            vals[robot.model.names[j]] = q[robot.model.joints[j].idx_q]
+        T = urdf_link_transforms(robot.urdf_path, vals)
+        st = robot.kinematics(q)
+        for k, cap in enumerate(robot.capsules):
+            a_ref = T[cap.link][:3, :3] @ cap.a + T[cap.link][:3, 3]
+            b_ref = T[cap.link][:3, :3] @ cap.b + T[cap.link][:3, 3]
+            np.testing.assert_allclose(st.a[k], a_ref, atol=1e-9)
+            np.testing.assert_allclose(st.b[k], b_ref, atol=1e-9)
+
+
+def test_shapes_and_properties(robot):
+    assert robot.nq == robot.model.nq and robot.nv == robot.model.nv
+    assert robot.home.shape == (robot.nq,)
+    assert robot.velocity_limit.shape == (robot.nv,) and np.all(robot.velocity_limit > 0)
+    assert len(robot.capsules) >= 6
+    assert all(c.radius > 0 and c.a.shape == (3,) for c in robot.capsules)
+    assert robot.self_collision_pairs.shape[1] == 2 and len(robot.self_collision_pairs) > 0
+
+
+def test_self_pairs_exclude_adjacent_and_srdf_disabled(panda):
+    names = {frozenset((panda.capsules[i].link, panda.capsules[j].link)) for i, j in panda.self_collision_pairs}
+    assert frozenset(("panda_link1", "panda_link2")) not in names  # adjacent
+    assert frozenset(("panda_link0", "panda_link1")) not in names
+    assert frozenset(("panda_link0", "panda_link4")) not in names  # SRDF disables it
+    # a pair that can really collide stays: the hand against the base
+    assert frozenset(("panda_link0", "panda_hand")) in names
+    # every kept pair is collision-free at home
+    assert np.all(panda.kinematics(panda.home).self_pairs().distance > 0)
+
+
+# ----------------------------------------------------------------- distances
+def test_capsule_sphere_distances_match_coal(robot, rng):
+    for _ in range(30):
+        q = robot.random_configuration(rng)
+        st = robot.kinematics(q)
+        centres = rng.uniform(-0.8, 0.8, size=(3, 3)) + [0, 0, 0.4]
+        radii = rng.uniform(0.02, 0.1, size=3)
+        pairs = st.obstacle_pairs(centres, radii)
+        assert len(pairs) == len(robot.capsules) * 3
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        for k in range(len(pairs)):
+            c, j = pairs.capsule[k], pairs.obstacle[k]
+            a, b = st.a[c], st.b[c]
+            L = np.linalg.norm(b - a)
+            axis = (b - a) / L if L > 1e-12 else np.array([0, 0, 1.0])
+            R = Rotation.align_vectors([axis], [[0, 0, 1.0]])[0].as_matrix()
+            T1 = coal.Transform3s(R, 0.5 * (a + b))
+            T2 = coal.Transform3s(np.eye(3), centres[j])
+            res.clear()
+            coal.distance(coal.Capsule(robot.capsules[c].radius, L), T1, coal.Sphere(radii[j]), T2, req, res)
+            assert pairs.distance[k] == pytest.approx(res.min_distance, abs=1e-7)
+            if res.min_distance > 1e-6:
+                np.testing.assert_allclose(pairs.point_link[k], res.getNearestPoint1(), atol=1e-6)
+                np.testing.assert_allclose(pairs.point_obstacle[k], res.getNearestPoint2(), atol=1e-6)
+
+
+def test_self_distances_match_coal(robot, rng):
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+
+    def coal_capsule(a, b, r):
+        L = np.linalg.norm(b - a)
+        axis = (b - a) / L if L > 1e-12 else np.array([0, 0, 1.0])
+        R = Rotation.align_vectors([axis], [[0, 0, 1.0]])[0].as_matrix()
+        return coal.Capsule(r, L), coal.Transform3s(R, 0.5 * (a + b))
+
+    for _ in range(30):
+        st = robot.kinematics(robot.random_configuration(rng))
+        sp = st.self_pairs()
+        for k, (i, j) in enumerate(sp.pair):
+            g1, T1 = coal_capsule(st.a[i], st.b[i], robot.capsules[i].radius)
+            g2, T2 = coal_capsule(st.a[j], st.b[j], robot.capsules[j].radius)
+            res.clear()
+            coal.distance(g1, T1, g2, T2, req, res)
+            if res.min_distance > 0:
+                assert sp.distance[k] == pytest.approx(res.min_distance, abs=1e-7)
+            else:
+                assert sp.distance[k] <= 1e-7
+
+
+def test_capsule_distance_never_exceeds_true_mesh_distance(robot):
+    """1000 random configurations: capsules are conservative against Coal on the URDF meshes."""
+    rng = np.random.default_rng(7)
+    worst = -np.inf
+    for _ in range(1000):
+        q = robot.random_configuration(rng)
+        st = robot.kinematics(q)
+        ee = st.ee_placement().translation
+        # spheres near the arm: around the end effector and around a random capsule
+        k = rng.integers(len(robot.capsules))
+        centres = np.stack([ee + rng.normal(scale=0.1, size=3), st.a[k] + rng.normal(scale=0.1, size=3)])
+        radii = rng.uniform(0.02, 0.08, size=2)
+        pairs = st.obstacle_pairs(centres, radii)
+        cap_d = np.full((len(robot.capsules), 2), np.inf)
+        cap_d[pairs.capsule, pairs.obstacle] = pairs.distance
+        true_d = robot.true_distances(q, centres, radii)
+        ok = np.isfinite(true_d)
+        assert np.all(cap_d[ok] <= true_d[ok] + 1e-9)
+        worst = max(worst, float(np.max(cap_d[ok] - true_d[ok])))
+    assert worst <= 1e-9
+
+
+# ----------------------------------------------------------------- Jacobians
+def test_point_jacobians_match_finite_differences(robot, rng):
+    import pinocchio as pin
+
+    h = 1e-6
+    for _ in range(10):
+        q = robot.random_configuration(rng)
+        st = robot.kinematics(q)
+        centres = st.a[[2, 4]] + rng.normal(scale=0.15, size=(2, 3))
+        pairs = st.obstacle_pairs(centres, np.array([0.05, 0.05]))
+        for k in range(len(pairs)):
+            c = pairs.capsule[k]
+            fid = int(robot._cap_frame[c])
+            # the witness point held fixed in its link frame
+            M0 = robot.frame_placement(q, robot.capsules[c].link)
+            p_link = M0.actInv(pairs.p[k])
+            J_fd = np.zeros((3, robot.nv))
+            for i in range(robot.nv):
+                dv = np.zeros(robot.nv)
+                dv[i] = h
+                qp = pin.integrate(robot.model, q, dv)
+                qm = pin.integrate(robot.model, q, -dv)
+                pp = robot.frame_placement(qp, robot.model.frames[fid].name).act(p_link)
+                pm = robot.frame_placement(qm, robot.model.frames[fid].name).act(p_link)
+                J_fd[:, i] = (pp - pm) / (2 * h)
+            scale = max(1.0, np.abs(J_fd).max())
+            np.testing.assert_allclose(pairs.J[k], J_fd, atol=1e-6 * scale, rtol=1e-6)
+
+
+def test_distance_rate_is_normal_times_point_jacobian(robot, rng):
+    import pinocchio as pin
+
+    h = 1e-6
+    for _ in range(10):
+        q = robot.random_configuration(rng)
+        st = robot.kinematics(q)
+        centres = st.b[[3]] + rng.normal(scale=0.2, size=(1, 3))
+        radius = np.array([0.04])
+        pairs = st.obstacle_pairs(centres, radius)
+        qdot = rng.normal(size=robot.nv)
+        plus = robot.kinematics(pin.integrate(robot.model, q, h * qdot)).obstacle_pairs(centres, radius)
+        minus = robot.kinematics(pin.integrate(robot.model, q, -h * qdot)).obstacle_pairs(centres, radius)
+        fd = (plus.distance - minus.distance) / (2 * h)
+        # where the witness is unique (away from segment ends), the envelope theorem holds exactly
+        np.testing.assert_allclose(pairs.distance_rate(qdot), fd, atol=1e-5)
+
+
+def test_self_pair_gradient_matches_finite_differences(panda, rng):
+    import pinocchio as pin
+
+    h = 1e-6
+    q = panda.random_configuration(rng)
+    sp = panda.kinematics(q).self_pairs()
+    qdot = rng.normal(size=panda.nv)
+    dp = panda.kinematics(pin.integrate(panda.model, q, h * qdot)).self_pairs().distance
+    dm = panda.kinematics(pin.integrate(panda.model, q, -h * qdot)).self_pairs().distance
+    np.testing.assert_allclose(sp.gradient @ qdot, (dp - dm) / (2 * h), atol=1e-5)
+
+
+# ----------------------------------------------------------------- many URDFs, no spec
+@pytest.mark.parametrize(
+    "rel",
+    [
+        "ur_description/urdf/ur10_robot.urdf",
+        "xarm_description/urdf/xarm7.urdf",
+        "z1_description/urdf/z1.urdf",
+        "kinova_description/robots/kinova.urdf",
+        "so_arm_description/urdf/so100.urdf",
+        "panda_description/urdf/panda_collision.urdf",
+    ],
+)
+def test_any_example_robot_data_arm_loads_without_a_spec(erd_robots, rel):
+    robot = Robot.from_urdf(erd_robots / rel)
+    rng = np.random.default_rng(0)
+    assert len(robot.capsules) >= 4
+    for fit in robot.capsule_fits:
+        assert fit.capsule.contains(fit.mesh_vertices)
+        if fit.source == "fit":  # exact fits of curved primitives are checked in test_capsules
+            assert fit.capsule.contains(fit.hull_points)
+    st = robot.kinematics(robot.random_configuration(rng))
+    pairs = st.obstacle_pairs(np.array([[0.3, 0.0, 0.3]]), np.array([0.05]))
+    assert pairs.J.shape == (len(robot.capsules), 3, robot.nv)
+    assert np.all(np.isfinite(pairs.distance))
+
+
+# ----------------------------------------------------------------- bad input
+def test_missing_file_is_named(tmp_path):
+    with pytest.raises(RobotLoadError, match=r"URDF file .*nope\.urdf does not exist"):
+        Robot.from_urdf(tmp_path / "nope.urdf")
+
+
+def test_malformed_xml(tmp_path):
+    f = tmp_path / "bad.urdf"
+    f.write_text("<robot name='x'><link name='a'></robot>")
+    with pytest.raises(RobotLoadError, match=r"bad\.urdf is not well-formed XML: mismatched tag"):
+        Robot.from_urdf(f)
+
+
+def test_urdf_without_collision_geometry(tmp_path):
+    f = tmp_path / "nocoll.urdf"
+    f.write_text(
+        "<robot name='x'><link name='base'/><link name='l1'><visual><geometry><box size='1 1 1'/></geometry>"
+        "</visual></link><joint name='j1' type='revolute'><parent link='base'/><child link='l1'/>"
+        "<limit lower='-1' upper='1' velocity='1' effort='1'/></joint></robot>"
+    )
+    with pytest.raises(RobotLoadError, match=r"has no <collision> geometry on any link"):
+        Robot.from_urdf(f)
+
+
+def test_urdf_with_missing_mesh(tmp_path):
+    f = tmp_path / "nomesh.urdf"
+    f.write_text(
+        "<robot name='x'><link name='base'><collision><geometry><mesh filename='package://ghost/base.stl'/>"
+        "</geometry></collision></link></robot>"
+    )
+    with pytest.raises(RobotLoadError, match=r"collision mesh 'package://ghost/base.stl' not found"):
+        Robot.from_urdf(f, package_dirs=[tmp_path])
+
+
+def test_unknown_robot_lists_the_known_ones():
+    with pytest.raises(UnknownRobotError, match=r"unknown robot 'marvin'; expected one of \['panda'.*'ur3'"):
+        Robot.load("marvin")
+
+
+def test_unknown_frame_lists_frames(panda):
+    with pytest.raises(UnknownFrameError, match=r"unknown frame 'tool9' for robot panda; frames are \['universe'"):
+        panda.frame_placement(panda.home, "tool9")
+    with pytest.raises(UnknownFrameError, match="unknown frame 'nowhere'"):
+        Robot.from_urdf(panda.urdf_path, ee_frame="nowhere")
+
+
+def test_wrong_shaped_q(panda):
+    with pytest.raises(ShapeError, match=r"q \(joint configuration\) must have shape \(7,\), got \(6,\)"):
+        panda.kinematics(np.zeros(6))
+    with pytest.raises(NonFiniteError, match="must be finite"):
+        panda.kinematics(np.full(7, np.nan))
+
+
+def test_bad_obstacle_arrays(panda):
+    st = panda.kinematics(panda.home)
+    with pytest.raises(ShapeError, match=r"radii must have shape \(2,\) to match centres, got \(3,\)"):
+        st.obstacle_pairs(np.zeros((2, 3)), np.ones(3))
+
+
+def test_bad_robot_spec_names_file_and_key(tmp_path):
+    f = tmp_path / "r.toml"
+    f.write_text('name = "r"\nurdf = "x.urdf"\nspeed = 3\n')
+    with pytest.raises(ConfigError, match=r"r\.toml: key 'speed': unknown key"):
+        Robot.load(str(f))
+    f.write_text('name = "r"\nurdf = "x.urdf"\nvelocity_limits = [1, -2]\n')
+    with pytest.raises(ConfigError, match=r"key 'velocity_limits': expected positive speeds"):
+        Robot.load(str(f))
+    f.write_text('name = "r"\nurdf = "x.urdf"\n[capsules.l1]\nradius = -1\n')
+    with pytest.raises(ConfigError, match=r"key 'capsules.l1.radius': expected a positive radius"):
+        Robot.load(str(f))
+    f.write_text('name = "r" urdf')
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        Robot.load(str(f))
+
+
+def test_all_errors_are_wbsafe_errors():
+    for cls in (RobotLoadError, UnknownRobotError, UnknownFrameError, ShapeError, ConfigError, NonFiniteError):
+        assert issubclass(cls, WbsafeError)
+
+
+def test_capsule_override_from_spec(tmp_path, panda):
+    f = tmp_path / "p.toml"
+    f.write_text(
+        f'name = "p"\nurdf = "{panda.urdf_path}"\nee_frame = "panda_hand_tcp"\n'
+        'locked_joints = { panda_finger_joint1 = 0.02, panda_finger_joint2 = 0.02 }\n'
+        "[capsules.panda_link0]\nskip = true\n[capsules.panda_link3]\ninflate = 0.01\n"
+    )
+    r = Robot.load(str(f))
+    links = [c.link for c in r.capsules]
+    assert "panda_link0" not in links
+    i = links.index("panda_link3")
+    j = [c.link for c in panda.capsules].index("panda_link3")
+    assert r.capsules[i].radius == pytest.approx(panda.capsules[j].radius + 0.01)
+
+
+def test_cli_inspect_runs():
+    out = subprocess.run([sys.executable, "-m", "wbsafe.cli", "inspect", "panda"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "panda_link4" in out.stdout and "self-collision pairs" in out.stdout
+    bad = subprocess.run([sys.executable, "-m", "wbsafe.cli", "inspect", "marvin"], capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and "unknown robot 'marvin'" in bad.stderr

@@ -1,0 +1,40 @@
+"""Nominal CBF: the point-estimate constraint at the Kalman mean (note section 5)."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from wbsafe.barriers.base import Barrier, ConstraintBatch, FloatArray, PairGeometry, PairStates
+from wbsafe.estimation import Belief
+
+__all__ = ["NominalBarrier"]
+
+
+class NominalBarrier(Barrier):
+    """``G_nom(u) <= 0`` at the belief mean; one linear row per pair.
+
+    With ``delta = p - mu_xi`` and ``d = d_s + margin``:
+
+        -2 delta^T J u + 2 delta^T mu_v - alpha (||delta||^2 - d^2) <= 0,
+
+    i.e. ``g^T u <= h`` with ``g = -2 J^T delta`` and
+    ``h = -2 delta^T mu_v + alpha (||delta||^2 - d^2)``. Ignores the covariance.
+
+    Args:
+        alpha: CBF gain [1/s], ``> 0``. Default 10 (the paper's).
+        margin: Added to ``d_s`` [m], ``>= 0``. Default 0.
+    """
+
+    name: ClassVar[str] = "nominal"
+
+    def _safety_distance(self, geom: PairGeometry, st: PairStates) -> FloatArray:
+        """Safety distance of each pair [m], (P,)."""
+        return geom.d_s + self.margin
+
+    def _build(self, geom: PairGeometry, st: PairStates) -> ConstraintBatch:
+        c, d = self._nominal_rows(geom, st, self._safety_distance(geom, st))
+        return self._linear_batch(c, d)
+
+    def effective_radius(self, d_s: float, belief: Belief) -> float:
+        """``d_s + margin`` [m]: ``u = 0`` is feasible at rest iff ``||delta|| >= d``."""
+        return float(d_s) + self.margin

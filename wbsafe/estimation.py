@@ -1,0 +1,424 @@
+"""Obstacle state estimation: a constant-velocity Kalman filter per obstacle.
+
+Produces the Gaussian belief ``N(mu, Sigma)`` over ``(xi, v)`` that the barriers'
+ambiguity sets are built around (paper section IV-A, note section 2). The state order is
+``(x, y, z, vx, vy, vz)``: position [m], then velocity [m/s].
+
+Policy for bad measurements (every control step calls :meth:`ObstacleTracker.update`):
+
+- ``None``: missing measurement, predict only (status ``PREDICTED``).
+- A measurement with any NaN or inf: treated as missing, predict only, status
+  ``REJECTED_NONFINITE``; it never reaches the filter state.
+- Optional chi-square gate (``gate_prob``): a measurement whose innovation Mahalanobis
+  distance exceeds the ``gate_prob`` quantile of ``chi2_3`` is rejected, predict only,
+  status ``REJECTED_OUTLIER``.
+- A measurement of the wrong shape raises :class:`~wbsafe.exceptions.ShapeError`.
+- Before the first finite measurement there is no belief: ``update(None)``, a
+  non-finite measurement, :meth:`ObstacleTracker.predict` and
+  :attr:`ObstacleTracker.belief` raise :class:`~wbsafe.exceptions.NotInitialisedError`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from numpy.typing import ArrayLike, NDArray
+from scipy.stats import chi2
+
+from wbsafe.ambiguity import validate_covariance
+from wbsafe.exceptions import NonFiniteError, NotInitialisedError, ParameterError, ShapeError
+
+__all__ = [
+    "Belief",
+    "ObstacleTracker",
+    "ObstacleTrackerBank",
+    "TrackStatus",
+    "white_noise_acceleration_Q",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class Belief:
+    """Gaussian belief ``N(mean, cov)`` over an obstacle's state ``(xi, v)``.
+
+    The arrays are stored read-only, so a belief can be shared without copies.
+
+    Attributes:
+        mean: ``(xi, v)``, shape (6,): position [m] then velocity [m/s].
+        cov: Covariance, shape (6, 6), symmetric positive semi-definite
+            (position block [m^2], velocity block [m^2/s^2]).
+    """
+
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        mean = np.array(self.mean, dtype=np.float64)
+        if mean.shape != (6,):
+            raise ShapeError(f"Belief mean must have shape (6,) = (xi, v); got {mean.shape}")
+        if not np.all(np.isfinite(mean)):
+            raise NonFiniteError(f"Belief mean must be finite; got {mean}")
+        cov = np.array(validate_covariance(self.cov, "Belief cov"), dtype=np.float64)
+        if cov.shape != (6, 6):
+            raise ShapeError(f"Belief cov must have shape (6, 6); got {cov.shape}")
+        mean.setflags(write=False)
+        cov.setflags(write=False)
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "cov", cov)
+
+    @classmethod
+    def _trusted(cls, mean: NDArray[np.float64], cov: NDArray[np.float64]) -> Belief:
+        """Wrap arrays the tracker produced itself, skipping the eigenvalue check.
+
+        The filter's covariance is PSD by construction (Joseph-form update,
+        symmetrised), and validating it would cost an eigendecomposition per obstacle
+        per control step. ``mean`` and ``cov`` must be fresh arrays owned by the caller.
+        """
+        self = object.__new__(cls)
+        mean.setflags(write=False)
+        cov.setflags(write=False)
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "cov", cov)
+        return self
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        """Mean position ``mu_xi`` [m], shape (3,)."""
+        return self.mean[:3]
+
+    @property
+    def velocity(self) -> NDArray[np.float64]:
+        """Mean velocity ``mu_v`` [m/s], shape (3,)."""
+        return self.mean[3:]
+
+    @property
+    def cov_pos(self) -> NDArray[np.float64]:
+        """Position covariance ``Sigma_xixi`` [m^2], shape (3, 3)."""
+        return self.cov[:3, :3]
+
+    @property
+    def cov_vel(self) -> NDArray[np.float64]:
+        """Velocity covariance ``Sigma_vv`` [m^2/s^2], shape (3, 3)."""
+        return self.cov[3:, 3:]
+
+    def __repr__(self) -> str:
+        return (
+            f"Belief(position={np.array2string(self.position, precision=4)}, "
+            f"velocity={np.array2string(self.velocity, precision=4)}, "
+            f"pos_std={np.sqrt(np.diag(self.cov_pos)).round(4)}, "
+            f"vel_std={np.sqrt(np.diag(self.cov_vel)).round(4)})"
+        )
+
+
+class TrackStatus(StrEnum):
+    """What :meth:`ObstacleTracker.update` did with its measurement."""
+
+    INITIALISED = "initialised"
+    """First finite measurement: belief set to ``(y, 0)``, ``cov = diag(R, v0^2 I)``."""
+    UPDATED = "updated"
+    """Predicted, then corrected with the measurement."""
+    PREDICTED = "predicted"
+    """No measurement (``None``): predicted only."""
+    REJECTED_OUTLIER = "rejected-outlier"
+    """Measurement failed the chi-square gate: predicted only."""
+    REJECTED_NONFINITE = "rejected-nonfinite"
+    """Measurement contained NaN or inf: predicted only."""
+
+
+def _check_positive(name: str, value: float, unit: str, allow_zero: bool = False) -> float:
+    v = float(value)
+    ok = math.isfinite(v) and (v >= 0.0 if allow_zero else v > 0.0)
+    if not ok:
+        rel = ">= 0" if allow_zero else "> 0"
+        raise ParameterError(f"{name} must be a finite number {rel} [{unit}]; got {value!r}")
+    return v
+
+
+def white_noise_acceleration_Q(dt: float, accel_std: float) -> NDArray[np.float64]:
+    """Discrete white-noise-acceleration process noise, state order (x, y, z, vx, vy, vz).
+
+    Per axis ``accel_std^2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]``: the covariance of
+    ``(a dt^2 / 2, a dt)`` for an acceleration ``a ~ N(0, accel_std^2)`` held over one
+    step, axes independent.
+
+    Args:
+        dt: Step [s], ``> 0``.
+        accel_std: Acceleration standard deviation [m/s^2], ``>= 0``.
+
+    Returns:
+        ``Q``, shape (6, 6).
+    """
+    dt = _check_positive("dt", dt, "s")
+    s2 = _check_positive("accel_std", accel_std, "m/s^2", allow_zero=True) ** 2
+    block = np.array([[dt**4 / 4.0, dt**3 / 2.0], [dt**3 / 2.0, dt**2]]) * s2
+    return np.kron(block, np.eye(3)).astype(np.float64, copy=False)
+
+
+class ObstacleTracker:
+    """Constant-velocity Kalman filter of one obstacle, on :class:`filterpy.kalman.KalmanFilter`.
+
+    Model: ``x_{k+1} = F x_k + w``, ``F = [[I, dt I], [0, I]]``, ``w ~ N(0, Q)``;
+    measurement ``y = H x + n``, ``H = [I 0]``, ``n ~ N(0, meas_std^2 I)``. One call of
+    :meth:`update` is one step of ``dt``, except the first, which initialises.
+
+    Args:
+        dt: Time between updates [s], ``> 0``.
+        meas_std: Position measurement noise standard deviation [m], ``> 0``.
+        accel_std: White-noise acceleration standard deviation [m/s^2], ``>= 0``, giving
+            ``Q = white_noise_acceleration_Q(dt, accel_std)``. Default 1.0 when ``Q`` is
+            not given; giving both is an error.
+        Q: Full process noise covariance, shape (6, 6), symmetric PSD.
+        init_vel_std: Velocity standard deviation of the initial belief [m/s], ``> 0``.
+        gate_prob: If given, in (0, 1): measurements whose innovation squared
+            Mahalanobis distance exceeds ``chi2.ppf(gate_prob, 3)`` are rejected.
+
+    Attributes:
+        last_status: Status of the latest :meth:`update` (``None`` before the first).
+        last_nis: Squared Mahalanobis distance of the latest innovation (normalised
+            innovation squared), ``None`` when the latest update had no usable
+            measurement or only initialised.
+    """
+
+    def __init__(
+        self,
+        dt: float,
+        meas_std: float,
+        accel_std: float | None = None,
+        Q: ArrayLike | None = None,
+        init_vel_std: float = 1.0,
+        gate_prob: float | None = None,
+    ) -> None:
+        self._dt = _check_positive("dt", dt, "s")
+        self._meas_std = _check_positive("meas_std", meas_std, "m")
+        self._init_vel_std = _check_positive("init_vel_std", init_vel_std, "m/s")
+        if Q is not None and accel_std is not None:
+            raise ParameterError(f"give either accel_std or Q, not both; got accel_std={accel_std!r} and a Q")
+        if Q is None:
+            q = white_noise_acceleration_Q(self._dt, 1.0 if accel_std is None else accel_std)
+        else:
+            q = np.array(validate_covariance(Q, "Q"), dtype=np.float64)
+            if q.shape != (6, 6):
+                raise ShapeError(f"Q must have shape (6, 6); got {q.shape}")
+        if gate_prob is None:
+            self._gate = math.inf
+        else:
+            g = float(gate_prob)
+            if not (0.0 < g < 1.0):
+                raise ParameterError(f"gate_prob must be in (0, 1); got {gate_prob!r}")
+            self._gate = float(chi2.ppf(g, 3))
+        self._gate_prob = gate_prob
+
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        eye3 = np.eye(3)
+        kf.F = np.block([[eye3, self._dt * eye3], [np.zeros((3, 3)), eye3]])
+        kf.H = np.hstack([eye3, np.zeros((3, 3))])
+        kf.R = self._meas_std**2 * eye3
+        kf.Q = q
+        self._kf = kf
+        self._R3 = kf.R
+        self._initialised = False
+        self._belief: Belief | None = None
+        self.last_status: TrackStatus | None = None
+        self.last_nis: float | None = None
+
+    @property
+    def dt(self) -> float:
+        """Time step [s]."""
+        return self._dt
+
+    @property
+    def meas_std(self) -> float:
+        """Measurement noise standard deviation [m]."""
+        return self._meas_std
+
+    @property
+    def Q(self) -> NDArray[np.float64]:
+        """Process noise covariance, shape (6, 6) (a copy)."""
+        return np.array(self._kf.Q)
+
+    @property
+    def R(self) -> NDArray[np.float64]:
+        """Measurement noise covariance ``meas_std^2 I`` [m^2], shape (3, 3) (a copy)."""
+        return np.array(self._kf.R)
+
+    @property
+    def gate_threshold(self) -> float:
+        """Chi-square gate on the innovation's squared Mahalanobis distance (inf: none)."""
+        return self._gate
+
+    @property
+    def initialised(self) -> bool:
+        """Whether a first finite measurement has set a belief."""
+        return self._initialised
+
+    @property
+    def belief(self) -> Belief:
+        """Current belief (after the latest update)."""
+        if self._belief is None:
+            raise NotInitialisedError(
+                "ObstacleTracker has no belief yet: call update(y) with a finite measurement of shape (3,) first"
+            )
+        return self._belief
+
+    def reset(self) -> None:
+        """Forget the belief; the next finite measurement initialises again."""
+        self._initialised = False
+        self._belief = None
+        self.last_status = None
+        self.last_nis = None
+
+    def predict(self) -> Belief:
+        """Advance one step without a measurement (same as ``update(None)``)."""
+        return self.update(None)
+
+    def update(self, y: ArrayLike | None) -> Belief:
+        """Advance one step of ``dt`` and fuse the position measurement ``y``.
+
+        Args:
+            y: Measured obstacle position [m], shape (3,), or ``None`` when missing.
+
+        Returns:
+            The new belief; :attr:`last_status` says what was done with ``y``.
+
+        Raises:
+            ShapeError: ``y`` is not ``None`` and not of shape (3,).
+            NotInitialisedError: no finite measurement has been seen yet and ``y`` is
+                ``None`` or non-finite.
+        """
+        z: NDArray[np.float64] | None = None
+        status = TrackStatus.PREDICTED
+        if y is not None:
+            z = np.asarray(y, dtype=np.float64)
+            if z.shape != (3,):
+                raise ShapeError(f"measurement y must have shape (3,) (a position [m]) or be None; got shape {z.shape}")
+            if not np.all(np.isfinite(z)):
+                # Policy: a non-finite reading is a failed measurement, never filter input.
+                z = None
+                status = TrackStatus.REJECTED_NONFINITE
+
+        kf = self._kf
+        if not self._initialised:
+            if z is None:
+                got = "None" if y is None else "a non-finite measurement"
+                raise NotInitialisedError(
+                    f"ObstacleTracker has no belief yet: the first update needs a finite "
+                    f"measurement of shape (3,); got {got}"
+                )
+            x0 = np.zeros((6, 1))
+            x0[:3, 0] = z
+            p0 = np.zeros((6, 6))
+            p0[:3, :3] = self._R3
+            p0[3:, 3:] = self._init_vel_std**2 * np.eye(3)
+            kf.x = x0
+            kf.P = p0
+            self._initialised = True
+            self.last_nis = None
+            status = TrackStatus.INITIALISED
+        else:
+            kf.predict()
+            self.last_nis = None
+            if z is not None and math.isfinite(self._gate):
+                # Gate on the innovation before filterpy touches the state, so a rejected
+                # measurement leaves exactly the prediction (H = [I 0] makes S a slice).
+                nu = z - kf.x[:3, 0]
+                S = kf.P[:3, :3] + self._R3
+                nis = float(nu @ np.linalg.solve(S, nu))
+                self.last_nis = nis
+                if nis > self._gate:
+                    status = TrackStatus.REJECTED_OUTLIER
+                else:
+                    kf.update(z)
+                    status = TrackStatus.UPDATED
+            elif z is not None:
+                kf.update(z)
+                # filterpy keeps the innovation y and inv(S) of this update.
+                self.last_nis = float((kf.y.T @ kf.SI @ kf.y)[0, 0])
+                status = TrackStatus.UPDATED
+            # Rounding makes F P F^T + Q drift from symmetry over thousands of steps.
+            kf.P = 0.5 * (kf.P + kf.P.T)
+
+        self.last_status = status
+        self._belief = Belief._trusted(kf.x[:, 0].copy(), np.array(kf.P))
+        return self._belief
+
+
+class ObstacleTrackerBank:
+    """One :class:`ObstacleTracker` per obstacle, updated from an (n, 3) array.
+
+    An all-NaN row means "no measurement of this obstacle this step" (``PREDICTED``);
+    a row with some NaN or any inf is a failed measurement (``REJECTED_NONFINITE``).
+
+    Args:
+        n: Number of obstacles, ``>= 1``.
+        dt, meas_std, accel_std, Q, init_vel_std, gate_prob: As for
+            :class:`ObstacleTracker`, shared by all obstacles.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        dt: float,
+        meas_std: float,
+        accel_std: float | None = None,
+        Q: ArrayLike | None = None,
+        init_vel_std: float = 1.0,
+        gate_prob: float | None = None,
+    ) -> None:
+        if isinstance(n, bool) or int(n) != n or n < 1:
+            raise ParameterError(f"n (number of obstacles) must be an integer >= 1; got {n!r}")
+        self.trackers: list[ObstacleTracker] = [
+            ObstacleTracker(dt, meas_std, accel_std, Q, init_vel_std, gate_prob) for _ in range(int(n))
+        ]
+
+    def __len__(self) -> int:
+        return len(self.trackers)
+
+    def __getitem__(self, j: int) -> ObstacleTracker:
+        return self.trackers[j]
+
+    def __iter__(self) -> Iterator[ObstacleTracker]:
+        return iter(self.trackers)
+
+    @property
+    def beliefs(self) -> list[Belief]:
+        """Current belief of every obstacle."""
+        return [t.belief for t in self.trackers]
+
+    @property
+    def statuses(self) -> list[TrackStatus | None]:
+        """``last_status`` of every obstacle."""
+        return [t.last_status for t in self.trackers]
+
+    def update(self, Y: ArrayLike) -> list[Belief]:
+        """Advance every tracker one step with the measured positions ``Y``.
+
+        Args:
+            Y: Measured positions [m], shape (n, 3); all-NaN row = missing.
+
+        Returns:
+            The n beliefs, in obstacle order.
+
+        Raises:
+            ShapeError: ``Y`` is not of shape (n, 3).
+            NotInitialisedError: an obstacle without a belief yet has no finite row;
+                no tracker is changed in that case.
+        """
+        arr = np.asarray(Y, dtype=np.float64)
+        n = len(self.trackers)
+        if arr.shape != (n, 3):
+            raise ShapeError(f"Y must have shape ({n}, 3); got {arr.shape}")
+        finite = np.all(np.isfinite(arr), axis=1)
+        missing = np.all(np.isnan(arr), axis=1)
+        # Check first, so that an error leaves every tracker as it was.
+        bad = [j for j, t in enumerate(self.trackers) if not t.initialised and not finite[j]]
+        if bad:
+            raise NotInitialisedError(
+                f"obstacles {bad} have no belief yet and no finite measurement in this "
+                "update; the first update of an obstacle needs a finite row"
+            )
+        return [t.update(None if missing[j] else arr[j]) for j, t in enumerate(self.trackers)]
