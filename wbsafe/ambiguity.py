@@ -182,12 +182,14 @@ class SurrogateSet:
         s = validate_covariance(cov)
         if dm.shape != (6,) or s.shape != (6, 6):
             raise ShapeError(f"mean_shift must have shape (6,) and cov (6, 6); got {dm.shape} and {s.shape}")
+        # Eigenvalue rounding scales with the matrix, so the lower bounds get an absolute
+        # slack relative to the upper ones (a rank-deficient member has -1e-17 eigenvalues).
         if self.mode == "joint":
             lam = np.linalg.eigvalsh(s)
             return bool(
                 np.linalg.norm(dm) <= self.r_xi * (1 + rtol)
                 and lam[-1] <= self.lam_xi * (1 + rtol)
-                and lam[0] >= self.lam_xi_lo * (1 - rtol)
+                and lam[0] >= self.lam_xi_lo - rtol * self.lam_xi
             )
         lx = np.linalg.eigvalsh(s[:3, :3])
         lv = np.linalg.eigvalsh(s[3:, 3:])
@@ -196,8 +198,8 @@ class SurrogateSet:
             and np.linalg.norm(dm[3:]) <= self.r_v * (1 + rtol)
             and lx[-1] <= self.lam_xi * (1 + rtol)
             and lv[-1] <= self.lam_v * (1 + rtol)
-            and lx[0] >= self.lam_xi_lo * (1 - rtol)
-            and lv[0] >= self.lam_v_lo * (1 - rtol)
+            and lx[0] >= self.lam_xi_lo - rtol * self.lam_xi
+            and lv[0] >= self.lam_v_lo - rtol * self.lam_v
         )
 
 
@@ -323,6 +325,8 @@ def gaussian_w2(mu1: ArrayLike, S1: ArrayLike, mu2: ArrayLike, S2: ArrayLike) ->
     """Exact 2-Wasserstein distance between two Gaussians (proof of Proposition 1).
 
     ``W2^2 = ||mu1 - mu2||^2 + tr(S1 + S2 - 2 (S1^{1/2} S2 S1^{1/2})^{1/2})``.
+    The Bures term is a difference of traces, so ``W2`` carries an absolute rounding
+    error of about ``sqrt(1e-16 tr(S1 + S2))`` (e.g. 1e-8 for identical 6-D beliefs).
 
     Args:
         mu1: Mean, shape (n,).

@@ -54,8 +54,10 @@ class Belief:
             (position block [m^2], velocity block [m^2/s^2]).
     """
 
-    mean: NDArray[np.float64]
-    cov: NDArray[np.float64]
+    # Plain ndarray annotations: the constructor accepts any float array and stores a
+    # read-only float64 copy.
+    mean: np.ndarray
+    cov: np.ndarray
 
     def __post_init__(self) -> None:
         mean = np.array(self.mean, dtype=np.float64)

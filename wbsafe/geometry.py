@@ -1,7 +1,8 @@
-"""Vectorised capsule distances, witness points and point Jacobians.
+"""Capsule distances, witness points and point Jacobians of all pairs of one step.
 
-All pairs of one control step are computed in one pass of numpy, because a per-pair call
-into Coal costs about 2 µs of Python overhead each and a step may have a hundred pairs.
+All pairs of one control step are computed in one compiled pass (numba kernels): a
+per-pair call into Coal costs about 2 µs of Python overhead and a numpy operation 3-10 µs
+here, while a step may have a hundred pairs and a budget of a few hundred µs.
 Coal remains the reference: the tests check these closed forms against
 ``coal.distance`` on capsules and spheres, and the robot's true collision geometry
 (meshes) is queried through Coal (:meth:`wbsafe.Robot.true_distances`).
@@ -15,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -23,85 +25,186 @@ IntArray = NDArray[np.int64]
 _EPS = 1e-12
 
 
-def closest_points_on_segments(points: FloatArray, a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Closest point of each segment ``[a_i, b_i]`` to ``points_i``.
+@njit(cache=True)
+def capsule_endpoints(oMi: FloatArray, joint: IntArray, ends: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """World end points ``a, b`` (K, 3) of capsules given joint placements.
 
     Args:
-        points: (P, 3) query points.
-        a, b: (P, 3) segment end points.
+        oMi: (nj, 4, 4) homogeneous world placements of the joints.
+        joint: (K,) parent joint of each capsule.
+        ends: (K, 2, 3) segment ends in the parent joint frame [m].
+    """
+    K = joint.shape[0]
+    a = np.empty((K, 3))
+    b = np.empty((K, 3))
+    for k in range(K):
+        M = oMi[joint[k]]
+        for i in range(3):
+            a[k, i] = M[i, 0] * ends[k, 0, 0] + M[i, 1] * ends[k, 0, 1] + M[i, 2] * ends[k, 0, 2] + M[i, 3]
+            b[k, i] = M[i, 0] * ends[k, 1, 0] + M[i, 1] * ends[k, 1, 1] + M[i, 2] * ends[k, 1, 2] + M[i, 3]
+    return a, b
+
+
+@njit(cache=True)
+def sphere_pairs(
+    a: FloatArray,
+    b: FloatArray,
+    radius: FloatArray,
+    use: NDArray[np.bool_],
+    centres: FloatArray,
+    radii: FloatArray,
+    max_distance: float,
+) -> tuple[IntArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Capsule–sphere pairs with surface distance below ``max_distance``.
+
+    For capsule ``k`` (segment ``[a_k, b_k]``, radius ``radius_k``; skipped unless
+    ``use_k``) and sphere ``j``: ``p`` is the segment point closest to the centre,
+    ``distance = ||c_j - p|| - radius_k - radii_j`` and ``n = (p - c_j)/||p - c_j||``
+    (``(0, 0, 1)`` when the centre lies on the segment).
 
     Returns:
-        ``(p, t)``: closest points (P, 3) and their parameters ``t`` in [0, 1] (P,).
+        ``(capsule, obstacle, distance, p, normal, d_s)`` of the kept pairs, capsule-major.
     """
-    ab = b - a
-    denom = np.einsum("ij,ij->i", ab, ab)
-    t = np.einsum("ij,ij->i", points - a, ab) / np.maximum(denom, _EPS)
-    t = np.where(denom > _EPS, np.clip(t, 0.0, 1.0), 0.0)
-    return a + t[:, None] * ab, t
+    K = a.shape[0]
+    m = centres.shape[0]
+    kk = np.empty(K * m, dtype=np.int64)
+    jj = np.empty(K * m, dtype=np.int64)
+    dist = np.empty(K * m)
+    p = np.empty((K * m, 3))
+    n = np.empty((K * m, 3))
+    d_s = np.empty(K * m)
+    cnt = 0
+    for k in range(K):
+        if not use[k]:
+            continue
+        ax, ay, az = a[k, 0], a[k, 1], a[k, 2]
+        ux, uy, uz = b[k, 0] - ax, b[k, 1] - ay, b[k, 2] - az
+        L2 = ux * ux + uy * uy + uz * uz
+        for j in range(m):
+            rx, ry, rz = centres[j, 0] - ax, centres[j, 1] - ay, centres[j, 2] - az
+            t = 0.0
+            if L2 > 1e-24:
+                t = min(max((rx * ux + ry * uy + rz * uz) / L2, 0.0), 1.0)
+            px, py, pz = ax + t * ux, ay + t * uy, az + t * uz
+            dx, dy, dz = px - centres[j, 0], py - centres[j, 1], pz - centres[j, 2]
+            cd = np.sqrt(dx * dx + dy * dy + dz * dz)
+            ds = radius[k] + radii[j]
+            dd = cd - ds
+            if dd < max_distance:
+                kk[cnt] = k
+                jj[cnt] = j
+                dist[cnt] = dd
+                p[cnt, 0], p[cnt, 1], p[cnt, 2] = px, py, pz
+                if cd > 1e-12:
+                    n[cnt, 0], n[cnt, 1], n[cnt, 2] = dx / cd, dy / cd, dz / cd
+                else:
+                    n[cnt, 0], n[cnt, 1], n[cnt, 2] = 0.0, 0.0, 1.0
+                d_s[cnt] = ds
+                cnt += 1
+    return kk[:cnt], jj[:cnt], dist[:cnt], p[:cnt], n[:cnt], d_s[:cnt]
 
 
-def closest_points_between_segments(
-    a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Closest points of segment pairs ``[a1_i, b1_i]`` and ``[a2_i, b2_i]`` (all (S, 3)).
+@njit(cache=True)
+def point_jacobians(points: FloatArray, capsule: IntArray, J_world: FloatArray, support: FloatArray) -> FloatArray:
+    """Jacobians (P, 3, nv) of points held fixed on their links.
 
-    Minimises ``||a1 + s d1 - a2 - t d2||`` over ``s, t`` in [0, 1] (the clamped normal
-    equations, with degenerate and parallel segments handled). Returns ``(p1, p2)``.
+    ``J_p = S * (J_lin - skew(p) J_ang)`` from the world-frame (spatial) Jacobian
+    ``J_world = [J_lin; J_ang]`` (6, nv) of all joints and the support mask ``S``
+    (``support[capsule]``, (nv,)) of the joints that move the link. Equal to
+    ``J_lin,j - skew(p - o_j) J_ang,j`` of the link joint's world-aligned Jacobian.
     """
+    P = points.shape[0]
+    nv = J_world.shape[1]
+    J = np.empty((P, 3, nv))
+    for i in range(P):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        k = capsule[i]
+        for c in range(nv):
+            s = support[k, c]
+            wx, wy, wz = J_world[3, c], J_world[4, c], J_world[5, c]
+            J[i, 0, c] = s * (J_world[0, c] + wy * pz - wz * py)
+            J[i, 1, c] = s * (J_world[1, c] + wz * px - wx * pz)
+            J[i, 2, c] = s * (J_world[2, c] + wx * py - wy * px)
+    return J
+
+
+@njit(cache=True)
+def _closest_segment_segment(a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArray) -> tuple[float, float]:
     d1 = b1 - a1
     d2 = b2 - a2
     r = a1 - a2
-    a = np.einsum("ij,ij->i", d1, d1)
-    e = np.einsum("ij,ij->i", d2, d2)
-    f = np.einsum("ij,ij->i", d2, r)
-    c = np.einsum("ij,ij->i", d1, r)
-    b = np.einsum("ij,ij->i", d1, d2)
-    seg1 = a > _EPS
-    seg2 = e > _EPS
-    a_safe = np.where(seg1, a, 1.0)
-    e_safe = np.where(seg2, e, 1.0)
-    denom = a * e - b * b
-    general = denom > _EPS * np.maximum(a * e, _EPS)
-    # both proper segments: unconstrained s (0 when parallel), t from s, re-clamp
-    s = np.where(general, np.clip((b * f - c * e) / np.where(general, denom, 1.0), 0.0, 1.0), 0.0)
-    t = (b * s + f) / e_safe
-    s = np.where(t < 0.0, np.clip(-c / a_safe, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / a_safe, 0.0, 1.0), s))
-    t = np.clip(t, 0.0, 1.0)
-    # degenerate segments (points)
-    s = np.where(seg1 & ~seg2, np.clip(-c / a_safe, 0.0, 1.0), s)
-    t = np.where(seg1 & ~seg2, 0.0, t)
-    t = np.where(~seg1 & seg2, np.clip(f / e_safe, 0.0, 1.0), t)
-    s = np.where(~seg1, 0.0, s)
-    t = np.where(~seg1 & ~seg2, 0.0, t)
-    return a1 + s[:, None] * d1, a2 + t[:, None] * d2
+    a = d1 @ d1
+    e = d2 @ d2
+    f = d2 @ r
+    if a <= 1e-24 and e <= 1e-24:
+        return 0.0, 0.0
+    if a <= 1e-24:
+        return 0.0, min(max(f / e, 0.0), 1.0)
+    c = d1 @ r
+    if e <= 1e-24:
+        return min(max(-c / a, 0.0), 1.0), 0.0
+    bb = d1 @ d2
+    denom = a * e - bb * bb
+    s = 0.0
+    if denom > 1e-12 * a * e:
+        s = min(max((bb * f - c * e) / denom, 0.0), 1.0)
+    t = (bb * s + f) / e
+    if t < 0.0:
+        t = 0.0
+        s = min(max(-c / a, 0.0), 1.0)
+    elif t > 1.0:
+        t = 1.0
+        s = min(max((bb - c) / a, 0.0), 1.0)
+    return s, t
 
 
-def point_jacobians(points: FloatArray, origins: FloatArray, J6: FloatArray) -> FloatArray:
-    """Jacobians of points held fixed on their links.
+@njit(cache=True)
+def segment_pairs(
+    a: FloatArray, b: FloatArray, radius: FloatArray, pairs: IntArray, reach: FloatArray, max_distance: float
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Capsule–capsule pairs (rows of ``pairs``) with surface distance below ``max_distance``.
 
-    ``J_p = J_lin - skew(p - o) J_ang`` (note section 1): with the world-aligned joint
-    Jacobian ``J6 = [J_lin; J_ang]`` (6 x nv) at the joint origin ``o``.
-
-    Args:
-        points: (P, 3) points, world [m].
-        origins: (P, 3) joint origins, world [m].
-        J6: (P, 6, nv) world-aligned joint Jacobians.
+    ``reach_k`` (half length plus radius) gives a cheap lower bound that skips far pairs.
 
     Returns:
-        (P, 3, nv) point Jacobians.
+        ``(row, p1, p2, distance, normal)``: kept rows of ``pairs``, closest segment points,
+        signed surface distances and unit normals from ``p2`` to ``p1``.
     """
-    r = points - origins
-    Jl = J6[:, :3, :]
-    Ja = J6[:, 3:, :]
-    # (omega x r) = -(r x omega): row-wise cross product with each column of J_ang
-    cross = np.empty_like(Jl)
-    cross[:, 0, :] = Ja[:, 1, :] * r[:, 2, None] - Ja[:, 2, :] * r[:, 1, None]
-    cross[:, 1, :] = Ja[:, 2, :] * r[:, 0, None] - Ja[:, 0, :] * r[:, 2, None]
-    cross[:, 2, :] = Ja[:, 0, :] * r[:, 1, None] - Ja[:, 1, :] * r[:, 0, None]
-    return np.asarray(Jl + cross)
+    S = pairs.shape[0]
+    rows = np.empty(S, dtype=np.int64)
+    p1 = np.empty((S, 3))
+    p2 = np.empty((S, 3))
+    dist = np.empty(S)
+    n = np.empty((S, 3))
+    cnt = 0
+    for s_ in range(S):
+        i, j = pairs[s_, 0], pairs[s_, 1]
+        mi = 0.5 * (a[i] + b[i])
+        mj = 0.5 * (a[j] + b[j])
+        g = mi - mj
+        if np.sqrt(g @ g) - reach[i] - reach[j] >= max_distance:
+            continue
+        s, t = _closest_segment_segment(a[i], b[i], a[j], b[j])
+        q1 = a[i] + s * (b[i] - a[i])
+        q2 = a[j] + t * (b[j] - a[j])
+        dv = q1 - q2
+        cd = np.sqrt(dv @ dv)
+        dd = cd - radius[i] - radius[j]
+        if dd >= max_distance:
+            continue
+        rows[cnt] = s_
+        p1[cnt] = q1
+        p2[cnt] = q2
+        dist[cnt] = dd
+        if cd > 1e-12:
+            n[cnt] = dv / cd
+        else:
+            n[cnt, 0], n[cnt, 1], n[cnt, 2] = 0.0, 0.0, 1.0
+        cnt += 1
+    return rows[:cnt], p1[:cnt], p2[:cnt], dist[:cnt], n[:cnt]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ObstaclePairs:
     """Capsule–sphere pairs of one configuration (P pairs).
 
@@ -111,9 +214,8 @@ class ObstaclePairs:
         distance: (P,) signed surface distance [m] (negative: penetration).
         p: (P, 3) closest point on the capsule's segment to the obstacle centre [m].
         normal: (P, 3) unit vector from the obstacle centre towards ``p``.
-        point_link: (P, 3) witness point on the capsule surface [m].
-        point_obstacle: (P, 3) witness point on the sphere surface [m].
         d_s: (P,) sum of the capsule and obstacle radii [m].
+        radius_link: (P,) capsule radius of each pair [m].
         J: (P, 3, nv) Jacobian of ``p`` held fixed on its link, world-aligned.
     """
 
@@ -122,13 +224,22 @@ class ObstaclePairs:
     distance: FloatArray
     p: FloatArray
     normal: FloatArray
-    point_link: FloatArray
-    point_obstacle: FloatArray
     d_s: FloatArray
+    radius_link: FloatArray
     J: FloatArray
 
     def __len__(self) -> int:
         return len(self.distance)
+
+    @property
+    def point_link(self) -> FloatArray:
+        """(P, 3) witness point on the capsule surface [m]."""
+        return np.asarray(self.p - self.radius_link[:, None] * self.normal)
+
+    @property
+    def point_obstacle(self) -> FloatArray:
+        """(P, 3) witness point on the sphere surface [m]."""
+        return np.asarray(self.p - (self.radius_link + self.distance)[:, None] * self.normal)
 
     def select(self, mask: NDArray[np.bool_] | IntArray) -> ObstaclePairs:
         """A subset of the pairs (boolean mask or index array)."""
@@ -139,7 +250,7 @@ class ObstaclePairs:
         return np.asarray(np.einsum("pi,pij,j->p", self.normal, self.J, u))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SelfPairs:
     """Capsule–capsule pairs of one configuration (S pairs).
 

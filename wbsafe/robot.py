@@ -34,10 +34,10 @@ from wbsafe.exceptions import NonFiniteError, RobotLoadError, ShapeError, Unknow
 from wbsafe.geometry import (
     ObstaclePairs,
     SelfPairs,
-    closest_points_between_segments,
-    closest_points_on_segments,
+    capsule_endpoints,
     point_jacobians,
-    unit,
+    segment_pairs,
+    sphere_pairs,
 )
 from wbsafe.robot_spec import (
     CapsuleOverride,
@@ -408,23 +408,35 @@ class Robot:
         return fits
 
     def _prepare_capsule_arrays(self) -> None:
-        """Capsule end points in their parent joint frames, for fast per-step transforms."""
+        """Per-capsule constants for the per-step kinematics (see :class:`KinematicState`)."""
         K = len(self.capsules)
-        self._cap_joint = np.zeros(K, dtype=int)
-        self._cap_a_joint = np.zeros((K, 3))
-        self._cap_b_joint = np.zeros((K, 3))
+        model = self.model
+        self._cap_joint = np.zeros(K, dtype=np.int64)
+        self._cap_ends_joint = np.zeros((K, 2, 3))  # segment ends in the parent joint frame
         self._cap_frame = np.zeros(K, dtype=int)
         for k, cap in enumerate(self.capsules):
             fid = self._capsule_frame_ids[k]
-            frame = self.model.frames[fid]
+            frame = model.frames[fid]
             self._cap_frame[k] = fid
             self._cap_joint[k] = frame.parentJoint
-            self._cap_a_joint[k] = frame.placement.act(cap.a)
-            self._cap_b_joint[k] = frame.placement.act(cap.b)
+            self._cap_ends_joint[k, 0] = frame.placement.act(cap.a)
+            self._cap_ends_joint[k, 1] = frame.placement.act(cap.b)
         self.capsule_radius = np.array([c.radius for c in self.capsules])
         #: True for capsules on the fixed base (their Jacobian is zero: no control acts on them)
         self.capsule_fixed = self._cap_joint == 0
-        self._joints_used = np.unique(self._cap_joint)
+        self._cap_movable = ~self.capsule_fixed
+        self._cap_use_all = np.ones(K, dtype=bool)
+        # support mask: which velocity coordinates move each capsule's joint
+        support = np.zeros((K, self.nv))
+        for k, j in enumerate(self._cap_joint):
+            jj = int(j)
+            while jj > 0:
+                jm = model.joints[jj]
+                support[k, jm.idx_v : jm.idx_v + jm.nv] = 1.0
+                jj = int(model.parents[jj])
+        self._cap_support = support
+        #: half length plus radius: a bound on any capsule point's distance from the midpoint
+        self._cap_reach = np.array([0.5 * c.length + c.radius for c in self.capsules])
 
     def _self_pairs(
         self,
@@ -545,16 +557,30 @@ def _load_cached(name: str) -> Robot:
     return Robot.from_spec(read_robot_spec(name))
 
 
-class KinematicState:
-    """Kinematics of one configuration: capsule end points and joint Jacobians.
+# skew(p) = (p @ _SKEW_BASIS).reshape(3, 3): row k of the basis is skew(e_k), flattened
+_SKEW_BASIS = np.array(
+    [
+        [0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0],
+        [0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ]
+)
 
-    Everything per step is derived from this object, so FK and Jacobians run once.
+
+class KinematicState:
+    """Kinematics of one configuration: capsule end points and the world Jacobian.
+
+    Everything per step is derived from this object, so FK and Jacobians run once. The
+    hot path is written for few numpy calls: one Pinocchio call computes FK and the
+    world-frame Jacobian ``data.J`` of all joints; a point ``p`` on the link of joint
+    ``j`` then has ``J_p = S_j * (J_lin - skew(p) J_ang)`` (``S_j`` masks the joints that
+    do not move it), which equals ``J_lin - skew(p - o_j) J_ang`` of the joint's own
+    world-aligned Jacobian (note section 1).
 
     Attributes:
         q: (nq,) configuration.
         a, b: (K, 3) capsule segment end points, world [m].
-        origins: (K, 3) world position of each capsule's parent joint.
-        J6: (K, 6, nv) world-aligned Jacobians of each capsule's parent joint.
+        J_world: (6, nv) world-frame (spatial) Jacobian ``[J_lin; J_ang]`` of all joints.
     """
 
     def __init__(self, robot: Robot, q: FloatArray) -> None:
@@ -562,25 +588,16 @@ class KinematicState:
         self.q = q
         model, data = robot.model, robot.data
         pin.computeJointJacobians(model, data, q)
-        nj = model.njoints
-        R = np.empty((nj, 3, 3))
-        t = np.empty((nj, 3))
-        J6 = np.zeros((nj, 6, model.nv))
-        for j in robot._joints_used:
-            M = data.oMi[int(j)]
-            R[j] = M.rotation
-            t[j] = M.translation
-            if j > 0:
-                J6[j] = pin.getJointJacobian(model, data, int(j), pin.LOCAL_WORLD_ALIGNED)
-        cj = robot._cap_joint
-        self.origins = t[cj]
-        self.a = np.einsum("kij,kj->ki", R[cj], robot._cap_a_joint) + self.origins
-        self.b = np.einsum("kij,kj->ki", R[cj], robot._cap_b_joint) + self.origins
-        self.J6 = J6[cj]
+        self.J_world = np.array(data.J)
+        self.a, self.b = capsule_endpoints(np.array(data.oMi), robot._cap_joint, robot._cap_ends_joint)
 
     def ee_placement(self) -> pin.SE3:
         """World placement of the end-effector frame."""
         return pin.updateFramePlacement(self.robot.model, self.robot.data, self.robot.ee_frame_id).copy()
+
+    def point_jacobians(self, points: FloatArray, capsule: IntArray) -> FloatArray:
+        """Jacobians (P, 3, nv) of ``points`` (P, 3) held fixed on the links of ``capsule`` (P,)."""
+        return point_jacobians(points, capsule, self.J_world, self.robot._cap_support)
 
     def obstacle_pairs(
         self,
@@ -600,57 +617,38 @@ class KinematicState:
         Returns:
             :class:`ObstaclePairs`, ordered capsule-major.
         """
-        C = np.asarray(centres, dtype=float).reshape(-1, 3)
-        Rr = np.asarray(radii, dtype=float).reshape(-1)
+        C = np.ascontiguousarray(centres, dtype=float).reshape(-1, 3)
+        Rr = np.ascontiguousarray(radii, dtype=float).reshape(-1)
         if Rr.shape[0] != C.shape[0]:
             raise ShapeError(f"radii must have shape ({C.shape[0]},) to match centres, got {Rr.shape}")
-        if not (np.all(np.isfinite(C)) and np.all(np.isfinite(Rr))):
+        if not np.isfinite(C.sum() + Rr.sum()):
             raise NonFiniteError("obstacle centres and radii must be finite")
-        K, m = len(self.a), len(C)
-        kk = np.repeat(np.arange(K), m)
-        jj = np.tile(np.arange(m), K)
-        if not include_fixed:
-            keep = ~self.robot.capsule_fixed[kk]
-            kk, jj = kk[keep], jj[keep]
-        c = C[jj]
-        p, _ = closest_points_on_segments(c, self.a[kk], self.b[kk])
-        n, centre_dist = unit(p - c)
-        rk = self.robot.capsule_radius[kk]
-        d_s = rk + Rr[jj]
-        dist = centre_dist - d_s
-        sel = dist < max_distance
-        if not np.all(sel):
-            kk, jj, c, p, n, rk, d_s, dist = kk[sel], jj[sel], c[sel], p[sel], n[sel], rk[sel], d_s[sel], dist[sel]
-        J = point_jacobians(p, self.origins[kk], self.J6[kk])
+        robot = self.robot
+        use = robot._cap_use_all if include_fixed else robot._cap_movable
+        kk, jj, dist, p, n, d_s = sphere_pairs(self.a, self.b, robot.capsule_radius, use, C, Rr, float(max_distance))
         return ObstaclePairs(
             capsule=kk,
             obstacle=jj,
             distance=dist,
             p=p,
             normal=n,
-            point_link=p - rk[:, None] * n,
-            point_obstacle=c + (d_s - rk)[:, None] * n,
             d_s=d_s,
-            J=J,
+            radius_link=robot.capsule_radius[kk],
+            J=point_jacobians(p, kk, self.J_world, robot._cap_support),
         )
 
     def _self_distances(self, pairs: IntArray) -> FloatArray:
-        i, j = pairs[:, 0], pairs[:, 1]
-        p1, p2 = closest_points_between_segments(self.a[i], self.b[i], self.a[j], self.b[j])
-        rr = self.robot.capsule_radius
-        return np.asarray(np.linalg.norm(p1 - p2, axis=1) - rr[i] - rr[j])
+        r = self.robot
+        return segment_pairs(self.a, self.b, r.capsule_radius, pairs, r._cap_reach, np.inf)[3]
 
     def self_pairs(self, max_distance: float = np.inf) -> SelfPairs:
         """The robot's self-collision pairs (capsule–capsule), within ``max_distance`` [m]."""
-        pairs = self.robot.self_collision_pairs
-        i, j = pairs[:, 0], pairs[:, 1]
-        p1, p2 = closest_points_between_segments(self.a[i], self.b[i], self.a[j], self.b[j])
-        n, cd = unit(p1 - p2)
-        rr = self.robot.capsule_radius
-        dist = cd - rr[i] - rr[j]
-        sel = dist < max_distance
-        pairs, i, j, p1, p2, n, dist = pairs[sel], i[sel], j[sel], p1[sel], p2[sel], n[sel], dist[sel]
-        J1 = point_jacobians(p1, self.origins[i], self.J6[i])
-        J2 = point_jacobians(p2, self.origins[j], self.J6[j])
+        robot = self.robot
+        rows, p1, p2, dist, n = segment_pairs(
+            self.a, self.b, robot.capsule_radius, robot.self_collision_pairs, robot._cap_reach, float(max_distance)
+        )
+        pairs = robot.self_collision_pairs[rows]
+        J1 = point_jacobians(p1, pairs[:, 0], self.J_world, robot._cap_support)
+        J2 = point_jacobians(p2, pairs[:, 1], self.J_world, robot._cap_support)
         grad = np.einsum("si,sij->sj", n, J1 - J2)
         return SelfPairs(pair=pairs, distance=dist, p1=p1, p2=p2, normal=n, J1=J1, J2=J2, gradient=grad)

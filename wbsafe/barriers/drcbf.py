@@ -19,6 +19,7 @@ from wbsafe.barriers.base import (
     check_param,
 )
 from wbsafe.estimation import Belief
+from wbsafe.exceptions import ShapeError
 
 __all__ = ["DrcbfBarrier"]
 
@@ -89,7 +90,10 @@ class DrcbfBarrier(Barrier):
         """
         st = self._pair_states(geom, beliefs)
         coef, const = self._terms(geom, st)
-        a = np.einsum("pij,j->pi", geom.J, np.asarray(u, dtype=np.float64))
+        uu = np.asarray(u, dtype=np.float64)
+        if uu.shape != (geom.nv,):
+            raise ShapeError(f"u must have shape ({geom.nv},); got {uu.shape}")
+        a = np.einsum("pij,j->pi", geom.J, uu)
         return -2.0 * np.sum(a * st.delta, axis=1) + coef * np.linalg.norm(a, axis=1) + const
 
     def effective_radius(self, d_s: float, belief: Belief) -> float:

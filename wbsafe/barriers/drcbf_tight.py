@@ -20,6 +20,7 @@ from wbsafe.barriers.base import (
     check_param,
 )
 from wbsafe.estimation import Belief
+from wbsafe.exceptions import ShapeError
 
 __all__ = ["DrcbfTightBarrier", "TailBound"]
 
@@ -153,7 +154,10 @@ class DrcbfTightBarrier(Barrier):
         """
         st = self._pair_states(geom, beliefs)
         C_xi, C_v, T = self._terms(geom, st)
-        a = np.einsum("pij,j->pi", geom.J, np.asarray(u, dtype=np.float64))
+        uu = np.asarray(u, dtype=np.float64)
+        if uu.shape != (geom.nv,):
+            raise ShapeError(f"u must have shape ({geom.nv},); got {uu.shape}")
+        a = np.einsum("pij,j->pi", geom.J, uu)
         delta = st.delta
         d = geom.d_s + self.margin
         dist2 = np.sum(delta * delta, axis=1)

@@ -1,0 +1,421 @@
+"""Tests of wbsafe.estimation: Belief, ObstacleTracker, ObstacleTrackerBank."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from wbsafe.estimation import (
+    Belief,
+    ObstacleTracker,
+    ObstacleTrackerBank,
+    TrackStatus,
+    white_noise_acceleration_Q,
+)
+from wbsafe.exceptions import (
+    CovarianceError,
+    NonFiniteError,
+    NotInitialisedError,
+    ParameterError,
+    ShapeError,
+)
+
+# ---------------------------------------------------------------- Belief
+
+
+def test_belief_properties_and_immutability() -> None:
+    cov = np.diag([1.0, 2, 3, 4, 5, 6])
+    mean = np.arange(6.0)
+    b = Belief(mean, cov)  # the constructor copies: mutating `mean` later is harmless
+    np.testing.assert_array_equal(b.position, [0, 1, 2])
+    np.testing.assert_array_equal(b.velocity, [3, 4, 5])
+    np.testing.assert_array_equal(b.cov_pos, np.diag([1.0, 2, 3]))
+    np.testing.assert_array_equal(b.cov_vel, np.diag([4.0, 5, 6]))
+    mean[0] = 99.0  # the belief keeps its own copy
+    assert b.position[0] == 0.0
+    with pytest.raises(ValueError, match="read-only"):
+        b.mean[0] = 1.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        b.mean = np.zeros(6)  # type: ignore[misc]
+
+
+def test_belief_validation() -> None:
+    with pytest.raises(ShapeError, match=r"Belief mean must have shape \(6,\) = \(xi, v\); got \(3,\)"):
+        Belief(np.zeros(3), np.eye(6))
+    with pytest.raises(ShapeError, match=r"Belief cov must have shape \(6, 6\); got \(3, 3\)"):
+        Belief(np.zeros(6), np.eye(3))
+    with pytest.raises(NonFiniteError, match="Belief mean must be finite"):
+        Belief(np.r_[np.nan, np.zeros(5)], np.eye(6))
+    bad = np.eye(6)
+    bad[2, 2] = -0.5
+    with pytest.raises(
+        CovarianceError, match=r"Belief cov must be symmetric positive semi-definite; smallest eigenvalue is -0\.5"
+    ):
+        Belief(np.zeros(6), bad)
+    asym = np.eye(6)
+    asym[0, 1] = 0.1
+    with pytest.raises(CovarianceError, match="Belief cov must be symmetric"):
+        Belief(np.zeros(6), asym)
+
+
+# ---------------------------------------------------------------- construction
+
+
+def test_white_noise_acceleration_Q_formula() -> None:
+    dt, s = 0.1, 2.0
+    Q = white_noise_acceleration_Q(dt, s)
+    for axis in range(3):
+        i, j = axis, axis + 3
+        assert Q[i, i] == pytest.approx(dt**4 / 4 * s**2)
+        assert Q[i, j] == Q[j, i] == pytest.approx(dt**3 / 2 * s**2)
+        assert Q[j, j] == pytest.approx(dt**2 * s**2)
+    off = Q.copy()
+    for axis in range(3):
+        for i in (axis, axis + 3):
+            for j in (axis, axis + 3):
+                off[i, j] = 0.0
+    assert not np.any(off)  # axes independent
+    t = ObstacleTracker(dt, 0.01, accel_std=s)
+    np.testing.assert_array_equal(t.Q, Q)
+    np.testing.assert_array_equal(ObstacleTracker(dt, 0.01).Q, white_noise_acceleration_Q(dt, 1.0))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"dt": 0.0, "meas_std": 0.01}, r"dt must be a finite number > 0 \[s\]; got 0.0"),
+        ({"dt": -1, "meas_std": 0.01}, r"dt must be a finite number > 0 \[s\]; got -1"),
+        ({"dt": 0.1, "meas_std": 0.0}, r"meas_std must be a finite number > 0 \[m\]; got 0.0"),
+        ({"dt": 0.1, "meas_std": float("nan")}, r"meas_std must be .* got nan"),
+        (
+            {"dt": 0.1, "meas_std": 0.01, "accel_std": -0.5},
+            r"accel_std must be a finite number >= 0 \[m/s\^2\]; got -0.5",
+        ),
+        ({"dt": 0.1, "meas_std": 0.01, "init_vel_std": 0}, r"init_vel_std must be .* > 0"),
+        ({"dt": 0.1, "meas_std": 0.01, "gate_prob": 1.0}, r"gate_prob must be in \(0, 1\); got 1.0"),
+        (
+            {"dt": 0.1, "meas_std": 0.01, "accel_std": 1.0, "Q": np.eye(6)},
+            "give either accel_std or Q, not both",
+        ),
+    ],
+)
+def test_tracker_parameter_errors(kwargs: dict, message: str) -> None:
+    with pytest.raises(ParameterError, match=message):
+        ObstacleTracker(**kwargs)
+
+
+def test_tracker_Q_validation() -> None:
+    with pytest.raises(ShapeError, match=r"Q must have shape \(6, 6\); got \(3, 3\)"):
+        ObstacleTracker(0.1, 0.01, Q=np.eye(3))
+    with pytest.raises(CovarianceError, match="Q must be symmetric positive semi-definite"):
+        ObstacleTracker(0.1, 0.01, Q=-np.eye(6))
+    Q = 0.015**2 * np.eye(6)  # the paper's code
+    np.testing.assert_array_equal(ObstacleTracker(0.1, 0.01, Q=Q).Q, Q)
+
+
+# ---------------------------------------------------------------- update policy
+
+
+def test_first_measurement_initialises() -> None:
+    t = ObstacleTracker(0.05, 0.02, init_vel_std=0.7)
+    assert not t.initialised
+    b = t.update([1.0, 2.0, 3.0])
+    assert t.last_status is TrackStatus.INITIALISED
+    np.testing.assert_array_equal(b.mean, [1, 2, 3, 0, 0, 0])
+    np.testing.assert_allclose(b.cov, np.diag([0.02**2] * 3 + [0.7**2] * 3), rtol=1e-15)
+    assert t.belief is b
+
+
+def test_no_belief_before_first_finite_measurement() -> None:
+    t = ObstacleTracker(0.05, 0.02)
+    with pytest.raises(
+        NotInitialisedError,
+        match=r"no belief yet: the first update needs a finite measurement of shape \(3,\); got None",
+    ):
+        t.update(None)
+    with pytest.raises(NotInitialisedError, match="got a non-finite measurement"):
+        t.update([np.nan, 0.0, 0.0])
+    with pytest.raises(NotInitialisedError, match="no belief yet"):
+        _ = t.belief
+    with pytest.raises(NotInitialisedError):
+        t.predict()
+    assert not t.initialised
+    t.update([0.0, 0.0, 0.0])
+    assert t.initialised
+    t.reset()
+    assert not t.initialised and t.last_status is None
+
+
+@pytest.mark.parametrize("y", [np.zeros(2), np.zeros((3, 1)), np.zeros((1, 3)), 0.0])
+def test_wrong_measurement_shape(y: object) -> None:
+    t = ObstacleTracker(0.05, 0.02)
+    t.update([0.0, 0.0, 0.0])
+    with pytest.raises(
+        ShapeError, match=r"measurement y must have shape \(3,\) \(a position \[m\]\) or be None; got shape"
+    ):
+        t.update(y)  # type: ignore[arg-type]
+
+
+def _twin_trackers(**kw: object) -> tuple[ObstacleTracker, ObstacleTracker]:
+    a = ObstacleTracker(0.05, 0.02, **kw)  # type: ignore[arg-type]
+    b = ObstacleTracker(0.05, 0.02, **kw)  # type: ignore[arg-type]
+    rng = np.random.default_rng(5)
+    for k in range(20):
+        y = np.array([0.1 * k * 0.05, 0.0, 1.0]) + rng.normal(0, 0.02, 3)
+        a.update(y)
+        b.update(y)
+    return a, b
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0], [0.0, -np.inf, np.nan], [np.nan] * 3])
+def test_nonfinite_measurement_is_predict_only(bad: list[float]) -> None:
+    a, b = _twin_trackers()
+    ba = a.update(bad)
+    bb = b.update(None)
+    assert a.last_status is TrackStatus.REJECTED_NONFINITE
+    assert b.last_status is TrackStatus.PREDICTED
+    np.testing.assert_array_equal(ba.mean, bb.mean)
+    np.testing.assert_array_equal(ba.cov, bb.cov)
+    assert np.all(np.isfinite(ba.mean)) and np.all(np.isfinite(ba.cov))
+
+
+def test_missing_measurements_grow_covariance() -> None:
+    t, _ = _twin_trackers()
+    traces = [np.trace(t.belief.cov)]
+    for _ in range(15):
+        b = t.update(None)
+        assert t.last_status is TrackStatus.PREDICTED
+        traces.append(np.trace(b.cov))
+    assert np.all(np.diff(traces) > 0)
+    # Position variance grows at least like the velocity variance times dt^2 per step.
+    assert traces[-1] > 2 * traces[0]
+    # ...and a measurement shrinks it again.
+    t.update(t.belief.position)
+    assert np.trace(t.belief.cov) < traces[-1]
+    assert t.last_status is TrackStatus.UPDATED
+
+
+def test_predict_is_update_none() -> None:
+    a, b = _twin_trackers()
+    np.testing.assert_array_equal(a.predict().cov, b.update(None).cov)
+    assert a.last_status is TrackStatus.PREDICTED
+
+
+def test_gate_rejects_ten_sigma_outlier() -> None:
+    a, b = _twin_trackers(gate_prob=0.9999)
+    assert a.gate_threshold == pytest.approx(chi2.ppf(0.9999, 3))
+    # Innovation covariance S = H P_prior H^T + R of the next step.
+    P = a.belief.cov
+    F = np.block([[np.eye(3), 0.05 * np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
+    P_prior = F @ P @ F.T + a.Q
+    S = P_prior[:3, :3] + a.R
+    x_prior = F @ a.belief.mean
+    outlier = x_prior[:3] + np.r_[10.0 * np.sqrt(S[0, 0]), 0.0, 0.0]
+    ba = a.update(outlier)
+    bb = b.update(None)
+    assert a.last_status is TrackStatus.REJECTED_OUTLIER
+    assert a.last_nis is not None and a.last_nis >= 100.0 * (1 - 1e-9)
+    np.testing.assert_allclose(ba.mean, bb.mean, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(ba.cov, bb.cov, rtol=1e-14, atol=0)
+    # A 1-sigma measurement passes the gate.
+    a.update(a.belief.position + np.r_[0.02, 0.0, 0.0])
+    assert a.last_status is TrackStatus.UPDATED
+    # Without a gate the same outlier is fused and drags the estimate.
+    c, _ = _twin_trackers()
+    before = c.belief.position[0]
+    c.update(outlier)
+    assert c.last_status is TrackStatus.UPDATED
+    assert c.belief.position[0] - before > 3 * np.sqrt(S[0, 0])
+
+
+def test_nis_of_accepted_update_matches_formula() -> None:
+    a, _ = _twin_trackers()
+    P = a.belief.cov
+    F = np.block([[np.eye(3), 0.05 * np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
+    P_prior = F @ P @ F.T + a.Q
+    S = P_prior[:3, :3] + a.R
+    y = np.array([0.3, -0.1, 1.05])
+    nu = y - (F @ a.belief.mean)[:3]
+    a.update(y)
+    assert a.last_nis == pytest.approx(float(nu @ np.linalg.solve(S, nu)), rel=1e-9)
+
+
+# ---------------------------------------------------------------- consistency
+
+
+def _simulate_nees(
+    *,
+    n_runs: int,
+    n_steps: int,
+    dt: float,
+    meas_std: float,
+    accel_std: float,
+    init_vel_std: float,
+    filter_meas_std: float | None = None,
+    dropout: float = 0.0,
+    seed: int,
+) -> np.ndarray:
+    """NEES (6 dof) per run and step for truth drawn from the filter's own model.
+
+    Truth: x0 velocity ~ N(0, init_vel_std^2 I) (what the first belief assumes), then
+    x_{k+1} = F x_k + [a dt^2/2; a dt], a ~ N(0, accel_std^2 I); measurements
+    y = position + N(0, meas_std^2 I), each missing with probability ``dropout``.
+    """
+    rng = np.random.default_rng(seed)
+    nees = np.empty((n_runs, n_steps))
+    for run in range(n_runs):
+        t = ObstacleTracker(
+            dt,
+            filter_meas_std or meas_std,
+            accel_std=accel_std,
+            init_vel_std=init_vel_std,
+        )
+        pos = rng.uniform(-1, 1, 3)
+        vel = rng.normal(0, init_vel_std, 3)
+        for k in range(n_steps):
+            if k > 0:
+                acc = rng.normal(0, accel_std, 3)
+                pos = pos + vel * dt + 0.5 * acc * dt**2
+                vel = vel + acc * dt
+            y = pos + rng.normal(0, meas_std, 3)
+            missing = k > 0 and rng.uniform() < dropout
+            b = t.update(None if missing else y)
+            e = np.r_[pos, vel] - b.mean
+            nees[run, k] = e @ np.linalg.solve(b.cov, e)
+    return nees
+
+
+def _fraction_in_band(nees: np.ndarray, burn_in: int) -> tuple[float, tuple[float, float]]:
+    n_runs = nees.shape[0]
+    lo, hi = chi2.ppf([0.025, 0.975], 6 * n_runs) / n_runs  # band of the run-average
+    avg = nees[:, burn_in:].mean(axis=0)
+    return float(np.mean((avg >= lo) & (avg <= hi))), (lo, hi)
+
+
+def test_nees_random_acceleration_with_dropouts_is_consistent() -> None:
+    """Average NEES over 40 runs stays in the 95 % chi-square band at >= 90 % of steps.
+
+    Band for the average of N = 40 independent chi2_6 values:
+    chi2.ppf([0.025, 0.975], 6 N) / N = [4.97, 7.12]; expected fraction 0.95.
+    """
+    nees = _simulate_nees(
+        n_runs=40,
+        n_steps=150,
+        dt=0.05,
+        meas_std=0.02,
+        accel_std=0.8,
+        init_vel_std=0.5,
+        dropout=0.2,
+        seed=1234,
+    )
+    frac, (lo, hi) = _fraction_in_band(nees, burn_in=1)
+    assert (lo, hi) == pytest.approx((4.97, 7.12), abs=0.01)
+    assert frac >= 0.9
+    assert np.mean(nees[:, 1:]) == pytest.approx(6.0, abs=0.4)
+
+
+def test_nees_constant_velocity_is_consistent() -> None:
+    """Truth at constant velocity, filter with accel_std = 0: the model is exact."""
+    nees = _simulate_nees(
+        n_runs=40,
+        n_steps=150,
+        dt=1 / 30,
+        meas_std=0.01,
+        accel_std=0.0,
+        init_vel_std=0.3,
+        seed=99,
+    )
+    frac, _ = _fraction_in_band(nees, burn_in=1)
+    assert frac >= 0.9
+
+
+def test_nees_detects_an_overconfident_filter() -> None:
+    """The same check fails when the filter believes R is 9 times smaller (teeth)."""
+    nees = _simulate_nees(
+        n_runs=40,
+        n_steps=60,
+        dt=0.05,
+        meas_std=0.02,
+        filter_meas_std=0.02 / 3,
+        accel_std=0.8,
+        init_vel_std=0.5,
+        seed=1234,
+    )
+    frac, _ = _fraction_in_band(nees, burn_in=1)
+    assert frac < 0.2
+
+
+def test_velocity_converges_on_constant_velocity() -> None:
+    rng = np.random.default_rng(8)
+    v_true = np.array([0.3, -0.2, 0.1])
+    dt = 1 / 30
+    for accel_std, tol in ((0.0, 0.01), (1.0, 0.15)):
+        t = ObstacleTracker(dt, 0.01, accel_std=accel_std)
+        pos = np.array([0.5, 0.0, 1.0])
+        for _ in range(300):
+            t.update(pos + rng.normal(0, 0.01, 3))
+            pos = pos + v_true * dt
+        err = np.linalg.norm(t.belief.velocity - v_true)
+        assert err < tol
+        # The reported uncertainty covers the error (4 sigma of the worst axis).
+        assert err < 4 * np.sqrt(np.max(np.linalg.eigvalsh(t.belief.cov_vel))) + 1e-12
+
+
+def test_covariance_stays_symmetric_over_many_steps() -> None:
+    t = ObstacleTracker(1 / 240, 0.05, accel_std=2.0)
+    rng = np.random.default_rng(0)
+    for k in range(3000):
+        t.update(rng.normal(0, 0.05, 3) if k % 8 == 0 else None)
+    P = t.belief.cov
+    np.testing.assert_array_equal(P, P.T)
+    assert np.linalg.eigvalsh(P)[0] > 0
+
+
+# ---------------------------------------------------------------- bank
+
+
+def test_bank_matches_individual_trackers() -> None:
+    rng = np.random.default_rng(2)
+    bank = ObstacleTrackerBank(3, 0.05, 0.02, accel_std=0.5)
+    solo = [ObstacleTracker(0.05, 0.02, accel_std=0.5) for _ in range(3)]
+    assert len(bank) == 3
+    for k in range(30):
+        Y = rng.normal(size=(3, 3))
+        if k > 0:
+            Y[1] = np.nan  # obstacle 1 unseen on every step after the first
+        if k == 7:
+            Y[2, 0] = np.inf
+        beliefs = bank.update(Y)
+        for j in range(3):
+            row = None if (k > 0 and j == 1) else Y[j]
+            expect = solo[j].update(row)
+            np.testing.assert_array_equal(beliefs[j].mean, expect.mean)
+            np.testing.assert_array_equal(beliefs[j].cov, expect.cov)
+            assert bank[j].last_status is solo[j].last_status
+    assert bank.statuses[1] is TrackStatus.PREDICTED
+    assert [b.mean[0] for b in bank.beliefs] == [b.mean[0] for b in beliefs]
+
+
+def test_bank_status_of_all_nan_and_partial_nan_rows() -> None:
+    bank = ObstacleTrackerBank(2, 0.05, 0.02)
+    bank.update(np.zeros((2, 3)))
+    bank.update(np.array([[np.nan, np.nan, np.nan], [np.nan, 0.0, 0.0]]))
+    assert bank.statuses == [TrackStatus.PREDICTED, TrackStatus.REJECTED_NONFINITE]
+
+
+def test_bank_errors() -> None:
+    with pytest.raises(ParameterError, match=r"n \(number of obstacles\) must be an integer >= 1; got 0"):
+        ObstacleTrackerBank(0, 0.05, 0.02)
+    with pytest.raises(ParameterError, match="dt must be"):
+        ObstacleTrackerBank(2, -0.05, 0.02)
+    bank = ObstacleTrackerBank(2, 0.05, 0.02)
+    with pytest.raises(ShapeError, match=r"Y must have shape \(2, 3\); got \(3, 2\)"):
+        bank.update(np.zeros((3, 2)))
+    Y = np.zeros((2, 3))
+    Y[1] = np.nan
+    with pytest.raises(NotInitialisedError, match=r"obstacles \[1\] have no belief yet"):
+        bank.update(Y)
+    assert not bank[0].initialised  # the failed call changed nothing

@@ -1,0 +1,544 @@
+"""``SafetyFilter``: one SOCP per control step on the joint velocities.
+
+Per step (``solve(q, u_nom, obstacles)``):
+
+1. kinematics at ``q`` (Pinocchio, once), capsule–sphere pairs within
+   ``influence_distance`` of each obstacle mean and self-collision pairs within
+   ``self_influence_distance`` (one vectorised pass);
+2. one constraint per link–obstacle pair from the chosen barrier (linear row or cone);
+   self-collision pairs as deterministic CBF rows ``d_dot >= -alpha_self (d - margin_self)``;
+   joint position limits as CBFs ``q_dot <= alpha_limit (q_max - q)`` merged with the
+   speed limits into box bounds;
+3. ``min (u - u_nom)^T W (u - u_nom)`` subject to all of it.
+
+Infeasibility is a normal event (policy, always a finite command):
+
+- ``solved``: the problem was solved as posed;
+- ``relaxed``: it was infeasible; every obstacle and self-collision constraint got a
+  non-negative slack with a heavy penalty (``relax_weight``), box bounds stay hard, and
+  the pairs with positive slack are reported as violated;
+- ``fallback``: the relaxed problem failed too (numerical trouble): the command is a
+  brake, ``u = clip(0, lb, ub)``.
+
+A non-finite ``u_nom`` is replaced by zeros (brake as nominal) and flagged in
+``FilterResult.nominal_valid``; non-finite ``q`` or obstacle data raise, because no safe
+command can be derived from them.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, PairGeometry, make_barrier
+from wbsafe.barriers.base import check_param
+from wbsafe.estimation import Belief
+from wbsafe.exceptions import ParameterError, ShapeError
+from wbsafe.geometry import ObstaclePairs, SelfPairs
+from wbsafe.robot import Robot, as_vector
+from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
+
+FloatArray = NDArray[np.float64]
+
+#: Default safety parameters. ``alpha`` [1/s], ``eps`` (chance level), ``kappa`` (radius
+#: factor of the Wasserstein ball, eq. 10), margins [m].
+DEFAULTS: dict[str, float] = {"alpha": 10.0, "eps": 0.05, "kappa": 1.2}
+
+
+class FilterStatus(enum.StrEnum):
+    """What happened in one :meth:`SafetyFilter.solve` (see the module docstring)."""
+
+    SOLVED = "solved"
+    RELAXED = "relaxed"
+    FALLBACK = "fallback"
+
+
+@dataclass(frozen=True, eq=False)
+class Obstacle:
+    """A spherical obstacle with a Gaussian belief over its position and velocity.
+
+    Attributes:
+        mean: (6,) mean of (position [m], velocity [m/s]), world frame.
+        cov: (6, 6) covariance, symmetric positive semi-definite.
+        radius: sphere radius [m], > 0.
+    """
+
+    mean: FloatArray
+    cov: FloatArray
+    radius: float
+
+    def __post_init__(self) -> None:
+        belief = Belief(np.asarray(self.mean, dtype=float), np.asarray(self.cov, dtype=float))  # validates
+        r = float(self.radius)
+        if not (math.isfinite(r) and r > 0):
+            raise ParameterError(f"Obstacle radius must be a positive length [m]; got {self.radius!r}")
+        object.__setattr__(self, "mean", belief.mean)
+        object.__setattr__(self, "cov", belief.cov)
+        object.__setattr__(self, "radius", r)
+        object.__setattr__(self, "_belief", belief)
+
+    @classmethod
+    def from_belief(cls, belief: Belief, radius: float) -> Obstacle:
+        """An obstacle of ``radius`` [m] whose state belief is ``belief``."""
+        return cls(belief.mean, belief.cov, radius)
+
+    @classmethod
+    def known(cls, position: ArrayLike, radius: float, velocity: ArrayLike | None = None) -> Obstacle:
+        """An obstacle whose state is known exactly (zero covariance)."""
+        v = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float)
+        return cls(np.concatenate([np.asarray(position, dtype=float), v]), np.zeros((6, 6)), radius)
+
+    @property
+    def belief(self) -> Belief:
+        """The belief as a :class:`wbsafe.estimation.Belief`."""
+        return self._belief  # type: ignore[attr-defined, no-any-return]
+
+    @property
+    def position(self) -> FloatArray:
+        """Mean position (3,) [m]."""
+        return self.mean[:3]
+
+
+@dataclass(frozen=True, eq=False)
+class FilterProblem:
+    """The assembled problem of one step, before solving (for inspection and tests).
+
+    Attributes:
+        q: (nq,) configuration; u_nom: (nv,) nominal command used (sanitised).
+        W: (nv, nv) cost weight; lb, ub: (nv,) box bounds (speed and position-limit CBFs).
+        pairs: the link–obstacle pairs within the influence distance.
+        obstacle_constraints: one constraint per pair (``ConstraintBatch``).
+        self_pairs: the self-collision pairs within their influence distance.
+        self_G, self_h: (s, nv), (s,) self-collision rows ``self_G u <= self_h``.
+        problem: the same as one :class:`ConicProblem` for a backend.
+    """
+
+    q: FloatArray
+    u_nom: FloatArray
+    W: FloatArray
+    lb: FloatArray
+    ub: FloatArray
+    pairs: ObstaclePairs
+    obstacle_constraints: ConstraintBatch
+    self_pairs: SelfPairs
+    self_G: FloatArray
+    self_h: FloatArray
+    problem: ConicProblem
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def nv(self) -> int:
+        """Number of joint velocities."""
+        return int(self.u_nom.shape[0])
+
+    def residuals(self, u: ArrayLike) -> dict[str, FloatArray]:
+        """Constraint residuals at ``u`` (each ``<= 0`` where satisfied), by block."""
+        uu = np.asarray(u, dtype=float)
+        return {
+            "obstacle": self.obstacle_constraints.residual(uu),
+            "self": self.self_G @ uu - self.self_h,
+            "lower": self.lb - uu,
+            "upper": uu - self.ub,
+        }
+
+    def max_violation(self, u: ArrayLike) -> float:
+        """Largest constraint violation at ``u`` (``<= 0``: feasible)."""
+        vals = [float(np.max(r)) for r in self.residuals(u).values() if r.size]
+        return max(vals) if vals else 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class FilterResult:
+    """The answer of one :meth:`SafetyFilter.solve`.
+
+    Attributes:
+        u: (nv,) safe joint velocities [rad/s], always finite and inside the box bounds.
+        status: :class:`FilterStatus`.
+        solver: backend that produced ``u`` ("passthrough" when ``u_nom`` was feasible).
+        pairs: the link–obstacle pairs considered (within the influence distance).
+        pair_links: link name of each pair.
+        pair_margin: (P,) ``-residual`` of each pair's constraint at ``u`` (>= 0: satisfied).
+        active: (P,) pairs whose constraint is active (margin below ``1e-6``).
+        slack: (P + s,) slacks of the relaxed problem (zeros unless ``relaxed``),
+            obstacle pairs first, then self-collision pairs.
+        violated: indices of the obstacle pairs whose constraint needed slack.
+        self_margin: (s,) margin of each self-collision row at ``u``.
+        nominal_valid: False when ``u_nom`` was non-finite and replaced by zeros.
+        iterations: solver iterations (cutting planes: outer rounds).
+        timings: seconds spent in ``kinematics``, ``geometry``, ``assembly``, ``solve``,
+            and ``total``.
+        problem: the assembled :class:`FilterProblem`.
+    """
+
+    u: FloatArray
+    status: FilterStatus
+    solver: str
+    pairs: ObstaclePairs
+    pair_links: list[str]
+    pair_margin: FloatArray
+    active: NDArray[np.bool_]
+    slack: FloatArray
+    violated: NDArray[np.int64]
+    self_margin: FloatArray
+    nominal_valid: bool
+    iterations: int
+    timings: dict[str, float]
+    problem: FilterProblem
+
+    @property
+    def min_margin(self) -> float:
+        """Smallest constraint margin over the obstacle pairs (inf without pairs)."""
+        return float(np.min(self.pair_margin)) if self.pair_margin.size else math.inf
+
+
+class SafetyFilter:
+    """The whole-body DR-CBF safety filter of a robot.
+
+    Args:
+        robot: the robot.
+        method: barrier name: ``nominal``, ``fixed-margin``, ``dr-radius``, ``drcbf``,
+            ``drcbf-tight`` (default).
+        alpha: CBF gain [1/s] of the obstacle constraints (default 10).
+        eps: chance level of the DR methods, in (0, 1) (default 0.05).
+        kappa: Wasserstein radius factor ``r = kappa sqrt(tr Sigma)`` (default 1.2).
+        margin: extra distance [m] of the obstacle constraints (default: the method's own).
+        influence_distance: obstacle pairs farther than this [m] (surface distance to the
+            mean position) are left out (default 0.3).
+        weights: cost weight: None (identity), (nv,) diagonal weights, or ``"inertia"``
+            (the joint-space inertia matrix at ``q``).
+        solver: backend name or instance; None picks ``cuts`` for cone methods and
+            ``daqp`` for linear ones. ``FilterResult.solver`` reports which ran.
+        self_collision: add self-collision rows (default True).
+        self_alpha: CBF gain of self-collision rows [1/s] (default: ``alpha``).
+        self_margin: distance kept between capsules [m] (default 0.01).
+        self_influence_distance: self pairs farther than this are left out [m] (0.1).
+        limit_alpha: CBF gain of joint position limits [1/s] (default: ``alpha``).
+        relax_weight: penalty of the slack in the relaxed problem (default 1e4).
+        barrier_options: further keyword arguments of the barrier (e.g.
+            ``{"ambiguity": "joint", "tail": "markov"}`` for ``drcbf-tight``).
+
+    Parameters a method does not use (``eps`` and ``kappa`` for ``nominal``) are ignored,
+    so one parameter set can be swept over every method.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        method: str = "drcbf-tight",
+        alpha: float | None = None,
+        eps: float | None = None,
+        kappa: float | None = None,
+        margin: float | None = None,
+        influence_distance: float = 0.3,
+        weights: ArrayLike | str | None = None,
+        solver: str | SolverBackend | None = None,
+        *,
+        self_collision: bool = True,
+        self_alpha: float | None = None,
+        self_margin: float = 0.01,
+        self_influence_distance: float = 0.1,
+        limit_alpha: float | None = None,
+        relax_weight: float = 1e4,
+        barrier_options: Mapping[str, Any] | None = None,
+    ) -> None:
+        if method not in BARRIERS:
+            raise ParameterError(f"unknown method {method!r}; expected one of {sorted(BARRIERS)}")
+        self.robot = robot
+        self.method = method
+        given = {"alpha": alpha, "eps": eps, "kappa": kappa, "margin": margin}
+        params: dict[str, Any] = {**DEFAULTS, **{k: v for k, v in given.items() if v is not None}}
+        params.update(barrier_options or {})
+        self.barrier: Barrier = self._make_barrier(method, params)
+        self.alpha = float(self.barrier.alpha)
+        owner = "SafetyFilter"
+        self.influence_distance = check_param(owner, "influence_distance", influence_distance, low=0.0,
+                                              low_open=True, unit="m")
+        self.self_collision = bool(self_collision)
+        self.self_alpha = check_param(owner, "self_alpha", self.alpha if self_alpha is None else self_alpha,
+                                      low=0.0, low_open=True, unit="1/s")
+        self.self_margin = check_param(owner, "self_margin", self_margin, low=0.0, unit="m")
+        self.self_influence_distance = check_param(owner, "self_influence_distance", self_influence_distance,
+                                                   low=0.0, low_open=True, unit="m")
+        self.limit_alpha = check_param(owner, "limit_alpha", self.alpha if limit_alpha is None else limit_alpha,
+                                       low=0.0, low_open=True, unit="1/s")
+        self.relax_weight = check_param(owner, "relax_weight", relax_weight, low=0.0, low_open=True)
+        self._weights = self._check_weights(weights)
+        self._solver_override = solver
+        self._relaxed_solver = make_solver("clarabel")
+        self._qp_relaxed_solver = make_solver("daqp")
+        self._solver_cache: dict[str, SolverBackend] = {}
+        self._capsule_links = [c.link for c in robot.capsules]
+
+    # ----------------------------------------------------------------- set-up
+    @staticmethod
+    def _make_barrier(method: str, params: dict[str, Any]) -> Barrier:
+        import inspect
+
+        cls = BARRIERS[method]
+        accepted = set(inspect.signature(cls.__init__).parameters) - {"self"}
+        return make_barrier(method, **{k: v for k, v in params.items() if k in accepted})
+
+    def _check_weights(self, weights: ArrayLike | str | None) -> FloatArray | str | None:
+        if weights is None:
+            return None
+        if isinstance(weights, str):
+            if weights != "inertia":
+                raise ParameterError(f"weights must be None, an (nv,) array or 'inertia'; got {weights!r}")
+            return weights
+        w = as_vector(weights, self.robot.nv, "weights")
+        if np.any(w <= 0):
+            raise ParameterError(f"weights must be positive; got {w}")
+        return w
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """The parameters in force (barrier and filter)."""
+        return {"method": self.method, **self.barrier.params, "influence_distance": self.influence_distance,
+                "self_margin": self.self_margin, "limit_alpha": self.limit_alpha}
+
+    def _solver(self, has_cones: bool) -> SolverBackend:
+        s = self._solver_override
+        if isinstance(s, SolverBackend):
+            return s
+        name = s if s is not None else ("cuts" if has_cones else "daqp")
+        if name not in self._solver_cache:
+            self._solver_cache[name] = make_solver(name)
+        backend = self._solver_cache[name]
+        if has_cones and not backend.supports_cones:
+            raise ParameterError(f"solver {name!r} cannot handle the cones of method {self.method!r}; "
+                                 "use 'cuts' or 'clarabel'")
+        return backend
+
+    # ----------------------------------------------------------------- assembly
+    def _bounds(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        robot = self.robot
+        vmax = robot.velocity_limit
+        ub = vmax.copy()
+        lb = -vmax
+        # position-limit CBFs on 1-dof joints with finite limits, merged into the box
+        for j in range(1, robot.model.njoints):
+            jm = robot.model.joints[j]
+            if jm.nq != 1 or jm.nv != 1:
+                continue
+            iq, iv = jm.idx_q, jm.idx_v
+            lo, hi = robot.lower[iq], robot.upper[iq]
+            if np.isfinite(hi) and hi < 1e9:
+                ub[iv] = min(ub[iv], self.limit_alpha * (hi - q[iq]))
+            if np.isfinite(lo) and lo > -1e9:
+                lb[iv] = max(lb[iv], self.limit_alpha * (lo - q[iq]))
+        # outside the limits both bounds point back inside; keep lb <= ub and |u| <= vmax
+        ub = np.clip(ub, -vmax, vmax)
+        lb = np.clip(lb, -vmax, vmax)
+        bad = lb > ub
+        if np.any(bad):
+            mid = 0.5 * (lb + ub)
+            lb = np.where(bad, mid, lb)
+            ub = np.where(bad, mid, ub)
+        return lb, ub
+
+    def _weight_matrix(self, q: FloatArray) -> FloatArray:
+        nv = self.robot.nv
+        if self._weights is None:
+            return np.eye(nv)
+        if isinstance(self._weights, str):
+            M = pin.crba(self.robot.model, self.robot.data, q)
+            M = np.triu(M) + np.triu(M, 1).T
+            return np.asarray(M / np.mean(np.diag(M)) + 1e-9 * np.eye(nv))
+        return np.diag(self._weights)
+
+    def build(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> FilterProblem:
+        """Assemble the problem of one step without solving it."""
+        return self._build(q, u_nom, obstacles)[0]
+
+    def _build(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> tuple[FilterProblem, bool]:
+        t0 = time.perf_counter()
+        robot = self.robot
+        qv = robot.check_q(q)
+        un = np.asarray(u_nom, dtype=float)
+        if un.shape != (robot.nv,):
+            raise ShapeError(f"u_nom must have shape ({robot.nv},), got {un.shape}")
+        nominal_valid = bool(np.all(np.isfinite(un)))
+        if not nominal_valid:
+            un = np.zeros(robot.nv)
+        for i, ob in enumerate(obstacles):
+            if not isinstance(ob, Obstacle):
+                raise ParameterError(f"obstacles[{i}] must be a wbsafe.Obstacle, got {type(ob).__name__}")
+        kin = robot.kinematics(qv)
+        t1 = time.perf_counter()
+        if obstacles:
+            centres = np.array([ob.mean[:3] for ob in obstacles])
+            radii = np.array([ob.radius for ob in obstacles])
+            pairs = kin.obstacle_pairs(centres, radii, max_distance=self.influence_distance, include_fixed=False)
+        else:
+            pairs = kin.obstacle_pairs(np.zeros((0, 3)), np.zeros(0))
+        if self.self_collision and len(robot.self_collision_pairs):
+            sp = kin.self_pairs(max_distance=self.self_influence_distance)
+        else:
+            sp = kin.self_pairs(max_distance=-np.inf)
+        t2 = time.perf_counter()
+        if len(pairs):
+            geom = PairGeometry(pairs.p, pairs.J, pairs.d_s, pairs.obstacle)
+            cons = self.barrier.constraints(geom, [ob.belief for ob in obstacles])
+        else:
+            cons = ConstraintBatch.empty(robot.nv)
+        # self-collision: d_dot = grad . u >= -alpha_s (d - margin)  <=>  -grad . u <= alpha_s (d - margin)
+        self_G = -sp.gradient
+        self_h = self.self_alpha * (sp.distance - self.self_margin)
+        lb, ub = self._bounds(qv)
+        W = self._weight_matrix(qv)
+        lin = cons.linear_rows if len(cons) else np.zeros(0, dtype=bool)
+        # linear barrier rows join the linear block; true cones stay cones
+        G = np.vstack([self_G, -cons.c[lin]]) if len(cons) else self_G
+        h = np.concatenate([self_h, cons.d[lin]]) if len(cons) else self_h
+        cone_idx = ~lin
+        problem = ConicProblem(
+            P=2.0 * W,
+            q=-2.0 * W @ un,
+            lb=lb,
+            ub=ub,
+            G=G,
+            h=h,
+            A=cons.A[cone_idx],
+            b=cons.b[cone_idx],
+            c=cons.c[cone_idx],
+            d=cons.d[cone_idx],
+        )
+        t3 = time.perf_counter()
+        fp = FilterProblem(qv, un, W, lb, ub, pairs, cons, sp, self_G, self_h, problem,
+                           {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2})
+        return fp, nominal_valid
+
+    # ----------------------------------------------------------------- solve
+    def solve(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> FilterResult:
+        """The safe command closest to ``u_nom`` at configuration ``q``.
+
+        Args:
+            q: (nq,) joint configuration.
+            u_nom: (nv,) nominal joint velocities [rad/s].
+            obstacles: the obstacles' beliefs and radii.
+
+        Returns:
+            :class:`FilterResult` (always a finite ``u`` within the box bounds).
+        """
+        t_start = time.perf_counter()
+        fp, nominal_valid = self._build(q, u_nom, obstacles)
+        t_solve = time.perf_counter()
+        u, status, solver, iters, slack = self._solve_problem(fp)
+        t_end = time.perf_counter()
+        timings = dict(fp.timings)
+        timings["solve"] = t_end - t_solve
+        timings["total"] = t_end - t_start
+        res = fp.obstacle_constraints.residual(u) if len(fp.obstacle_constraints) else np.zeros(0)
+        margin = -res
+        n_obs = len(fp.pairs)
+        violated = np.nonzero(slack[:n_obs] > 1e-9)[0] if slack.size else np.zeros(0, dtype=np.int64)
+        return FilterResult(
+            u=u,
+            status=status,
+            solver=solver,
+            pairs=fp.pairs,
+            pair_links=[self._capsule_links[k] for k in fp.pairs.capsule],
+            pair_margin=margin,
+            active=margin < 1e-6,
+            slack=slack,
+            violated=violated,
+            self_margin=fp.self_h - fp.self_G @ u,
+            nominal_valid=nominal_valid,
+            iterations=iters,
+            timings=timings,
+            problem=fp,
+        )
+
+    def _passthrough(self, fp: FilterProblem) -> FloatArray | None:
+        """``u_nom`` clipped to the box, if it is optimal and feasible (cheap common case)."""
+        un = fp.u_nom
+        x = np.clip(un, fp.lb, fp.ub)
+        if not np.array_equal(x, un) and np.count_nonzero(fp.W - np.diag(np.diag(fp.W))):
+            return None  # clipping is the box optimum only for a diagonal weight
+        if fp.problem.max_violation(x) <= 0.0:
+            return x
+        return None
+
+    def _solve_problem(self, fp: FilterProblem) -> tuple[FloatArray, FilterStatus, str, int, FloatArray]:
+        prob = fp.problem
+        n_slack = len(fp.pairs) + len(fp.self_h)
+        zero_slack = np.zeros(n_slack)
+        x = self._passthrough(fp)
+        if x is not None:
+            return x, FilterStatus.SOLVED, "passthrough", 0, zero_slack
+        backend = self._solver(prob.has_cones)
+        sol = backend.solve(prob)
+        if sol.found and np.all(np.isfinite(sol.x)):
+            return self._clip(sol.x, fp), FilterStatus.SOLVED, sol.solver, sol.iterations, zero_slack
+        rel = self._solve_relaxed(fp)
+        if rel is not None:
+            x, slack, name, iters = rel
+            return x, FilterStatus.RELAXED, name, iters, slack
+        brake = np.clip(np.zeros(fp.nv), fp.lb, fp.ub)
+        return brake, FilterStatus.FALLBACK, "brake", 0, zero_slack
+
+    @staticmethod
+    def _clip(x: FloatArray, fp: FilterProblem) -> FloatArray:
+        # solvers meet bounds to their tolerance; the command must be within them exactly
+        return np.asarray(np.clip(x, fp.lb, fp.ub))
+
+    def _solve_relaxed(self, fp: FilterProblem) -> tuple[FloatArray, FloatArray, str, int] | None:
+        """Every obstacle/self constraint gets a slack ``t >= 0`` penalised by ``relax_weight``.
+
+        Slack order: obstacle pairs (as in ``fp.pairs``), then self-collision rows.
+        """
+        prob = fp.problem
+        nv = fp.nv
+        cons = fp.obstacle_constraints
+        lin = cons.linear_rows if len(cons) else np.zeros(0, dtype=bool)
+        n_obs, n_self = len(cons), len(fp.self_h)
+        ns = n_obs + n_self
+        n = nv + ns
+        rho = self.relax_weight
+        P = np.zeros((n, n))
+        P[:nv, :nv] = prob.P
+        P[nv:, nv:] = 2.0 * rho * np.eye(ns)
+        qv = np.concatenate([prob.q, np.full(ns, rho)])
+        big = 1e3 + 10.0 * float(np.max(np.abs(np.concatenate([prob.h, prob.d, [0.0]]))))
+        lb = np.concatenate([prob.lb, np.zeros(ns)])
+        ub = np.concatenate([prob.ub, np.full(ns, big)])
+        # linear rows: [G_i, -e_i] x <= h_i ; slack index: self rows then linear obstacle rows
+        obs_slack = nv + np.arange(n_obs)
+        self_slack = nv + n_obs + np.arange(n_self)
+        rows_G = [np.hstack([fp.self_G, np.zeros((n_self, ns))])]
+        rows_G[0][np.arange(n_self), self_slack] = -1.0
+        rows_h = [fp.self_h]
+        lin_idx = np.nonzero(lin)[0]
+        Gl = np.zeros((len(lin_idx), n))
+        Gl[:, :nv] = -cons.c[lin_idx]
+        Gl[np.arange(len(lin_idx)), obs_slack[lin_idx]] = -1.0
+        rows_G.append(Gl)
+        rows_h.append(cons.d[lin_idx])
+        cone_idx = np.nonzero(~lin)[0]
+        k = len(cone_idx)
+        m = cons.m
+        A = np.zeros((k, m, n))
+        A[:, :, :nv] = cons.A[cone_idx]
+        c = np.zeros((k, n))
+        c[:, :nv] = cons.c[cone_idx]
+        c[np.arange(k), obs_slack[cone_idx]] = 1.0
+        relaxed = ConicProblem(P, qv, lb, ub, np.vstack(rows_G), np.concatenate(rows_h), A,
+                               cons.b[cone_idx] if k else np.zeros((0, m)), c, cons.d[cone_idx])
+        backend = self._relaxed_solver if relaxed.has_cones else self._qp_relaxed_solver
+        try:
+            sol: Solution = backend.solve(relaxed)
+        except Exception:  # noqa: BLE001 - a dependency's failure must end in the documented fallback
+            return None
+        if not sol.found or not np.all(np.isfinite(sol.x)):
+            return None
+        u = self._clip(sol.x[:nv], fp)
+        slack = np.maximum(sol.x[nv:], 0.0)
+        return u, slack, sol.solver, sol.iterations

@@ -1,0 +1,41 @@
+"""Solver backends behind one small interface (:class:`SolverBackend`).
+
+==========  =======  ==============================================================
+name        cones    use
+==========  =======  ==============================================================
+cuts        yes      default for cone methods: exact cutting planes on DAQP QPs
+clarabel    yes      reference interior-point SOCP solver; relaxed problems
+daqp        no       default for linear methods (dual active set, ~10 µs)
+proxqp      no       ProxSuite's ProxQP, dense
+==========  =======  ==============================================================
+"""
+
+from __future__ import annotations
+
+from wbsafe.exceptions import ParameterError
+from wbsafe.solvers.base import ConicProblem, Solution, SolverBackend
+from wbsafe.solvers.clarabel_ import ClarabelBackend
+from wbsafe.solvers.cutting_planes import CuttingPlaneBackend
+from wbsafe.solvers.daqp_ import DaqpBackend
+from wbsafe.solvers.proxqp_ import ProxqpBackend
+
+SOLVERS: dict[str, type[SolverBackend]] = {
+    "cuts": CuttingPlaneBackend,
+    "clarabel": ClarabelBackend,
+    "daqp": DaqpBackend,
+    "proxqp": ProxqpBackend,
+}
+
+__all__ = ["SOLVERS", "ConicProblem", "Solution", "SolverBackend", "available_solvers", "make_solver"]
+
+
+def available_solvers() -> list[str]:
+    """Names accepted by :func:`make_solver`."""
+    return list(SOLVERS)
+
+
+def make_solver(name: str) -> SolverBackend:
+    """A backend by name; ParameterError lists the valid names for an unknown one."""
+    if name not in SOLVERS:
+        raise ParameterError(f"unknown solver {name!r}; expected one of {available_solvers()}")
+    return SOLVERS[name]()

@@ -1,0 +1,111 @@
+"""The problem every solver backend receives, and what it returns.
+
+The safety filter's problem on the decision vector ``x`` (n,):
+
+    minimise    1/2 x^T P x + q^T x
+    subject to  lb <= x <= ub                         (box: speed and position limits)
+                G x <= h                              (linear rows: linear CBFs, cuts)
+                ||A_i x + b_i||_2 <= c_i^T x + d_i    (second-order cones, i = 1..k)
+
+Backends declare whether they accept cones. A backend never raises on an infeasible or
+failed solve: it returns a :class:`Solution` with ``found = False`` and a status string.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class ConicProblem:
+    """A convex QP with optional second-order cones (shapes in the module docstring).
+
+    Attributes:
+        P: (n, n) symmetric positive definite cost matrix.
+        q: (n,) linear cost.
+        lb, ub: (n,) bounds on ``x`` (finite).
+        G: (r, n) linear rows, ``G x <= h``; h: (r,).
+        A: (k, m, n), b: (k, m), c: (k, n), d: (k,): the cones (k = 0 or m = 0: none).
+    """
+
+    P: FloatArray
+    q: FloatArray
+    lb: FloatArray
+    ub: FloatArray
+    G: FloatArray
+    h: FloatArray
+    A: FloatArray
+    b: FloatArray
+    c: FloatArray
+    d: FloatArray
+
+    @property
+    def n(self) -> int:
+        """Number of decision variables."""
+        return int(self.q.shape[0])
+
+    @property
+    def has_cones(self) -> bool:
+        """Whether any cone has a nonzero cone part."""
+        return self.A.shape[0] > 0 and self.A.shape[1] > 0 and bool(np.any(self.A) or np.any(self.b))
+
+    def cone_residual(self, x: FloatArray) -> FloatArray:
+        """``||A_i x + b_i|| - c_i^T x - d_i`` (k,): ``<= 0`` where cone i holds."""
+        if self.A.shape[0] == 0:
+            return np.zeros(0)
+        y = np.einsum("kmn,n->km", self.A, x) + self.b
+        return np.asarray(np.linalg.norm(y, axis=1) - self.c @ x - self.d)
+
+    def linear_residual(self, x: FloatArray) -> FloatArray:
+        """``G x - h`` (r,): ``<= 0`` where row i holds."""
+        return np.asarray(self.G @ x - self.h)
+
+    def max_violation(self, x: FloatArray) -> float:
+        """Largest violation of any constraint (box, rows, cones); ``<= 0`` when feasible."""
+        parts = [self.lb - x, x - self.ub, self.linear_residual(x), self.cone_residual(x)]
+        vals = [float(np.max(p)) for p in parts if p.size]
+        return max(vals) if vals else 0.0
+
+    def objective(self, x: FloatArray) -> float:
+        """``1/2 x^T P x + q^T x``."""
+        return float(0.5 * x @ self.P @ x + self.q @ x)
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """A backend's answer.
+
+    Attributes:
+        found: True if ``x`` is an optimal solution to the backend's tolerance.
+        x: (n,) solution (zeros when not found).
+        status: the backend's own status text.
+        solver: backend name.
+        iterations: solver iterations (cutting planes: outer iterations).
+        solve_time: wall time of the backend call [s].
+        extras: backend-specific details.
+    """
+
+    found: bool
+    x: FloatArray
+    status: str
+    solver: str
+    iterations: int = 0
+    solve_time: float = 0.0
+    extras: dict[str, float] = field(default_factory=dict)
+
+
+class SolverBackend(abc.ABC):
+    """One solver behind the filter's small interface."""
+
+    name: str = ""
+    supports_cones: bool = False
+
+    @abc.abstractmethod
+    def solve(self, problem: ConicProblem) -> Solution:
+        """Solve ``problem``; never raises for infeasible or failed solves."""
