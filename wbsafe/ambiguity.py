@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import Literal, get_args
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2, norm
 
@@ -209,54 +210,46 @@ def _check_mode(mode: str) -> AmbiguityMode:
     return mode  # type: ignore[return-value]
 
 
-def _bounds_from_eigs(
-    lam_min: NDArray[np.floating[Any]],
-    lam_max: NDArray[np.floating[Any]],
-    r: NDArray[np.floating[Any]],
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Vectorised eq. 13-14 from precomputed extreme eigenvalues."""
-    s_min = np.sqrt(np.maximum(lam_min, 0.0))
-    s_max = np.sqrt(np.maximum(lam_max, 0.0))
-    lo = np.maximum(s_min - r, 0.0) ** 2
-    hi = (s_max + r) ** 2
-    return lo.astype(np.float64, copy=False), hi.astype(np.float64, copy=False)
+@njit(cache=True)
+def _surrogate_kernel(covs: NDArray[np.float64], kappa: float, joint: bool) -> NDArray[np.float64]:
+    M = covs.shape[0]
+    out = np.empty((6, M))
+    for o in range(M):
+        if joint:
+            r = kappa * np.sqrt(max(np.trace(covs[o]), 0.0))  # eq. 10
+            lam = np.linalg.eigvalsh(covs[o])
+            lo = max(np.sqrt(max(lam[0], 0.0)) - r, 0.0) ** 2  # eq. 13
+            hi = (np.sqrt(max(lam[-1], 0.0)) + r) ** 2  # eq. 14
+            out[0, o], out[1, o], out[2, o], out[3, o], out[4, o], out[5, o] = r, r, hi, hi, lo, lo
+        else:
+            for blk in range(2):
+                S = np.ascontiguousarray(covs[o, 3 * blk : 3 * blk + 3, 3 * blk : 3 * blk + 3])
+                r = kappa * np.sqrt(max(np.trace(S), 0.0))
+                lam = np.linalg.eigvalsh(S)
+                out[blk, o] = r
+                out[2 + blk, o] = (np.sqrt(max(lam[-1], 0.0)) + r) ** 2
+                out[4 + blk, o] = max(np.sqrt(max(lam[0], 0.0)) - r, 0.0) ** 2
+    return out
 
 
 def surrogate_arrays(covs: NDArray[np.float64], kappa: float, mode: AmbiguityMode) -> dict[str, NDArray[np.float64]]:
     """Surrogate-set constants of a stack of beliefs at once (no validation).
 
-    This is the per-step hot path of the barriers: one batched ``eigvalsh`` per block
-    for all obstacles. Inputs are assumed valid (``Belief`` validated them).
+    This is the per-step hot path of the barriers (one compiled loop over the
+    obstacles). Inputs are assumed valid (``Belief`` validated them).
 
     Args:
         covs: Stack of 6x6 covariances, shape (M, 6, 6).
         kappa: Radius scale of eq. 10, ``>= 0``.
-        mode: ``"joint"`` or ``"per-block"``.
+        mode: ``"joint"`` (one ball over the 6-D state, the paper's eq. 10-14) or
+            ``"per-block"`` (a ball per block, note section 4b.1).
 
     Returns:
         Dict with keys ``r_xi, r_v, lam_xi, lam_v, lam_xi_lo, lam_v_lo``, each (M,).
     """
-    if mode == "joint":
-        r = kappa * np.sqrt(np.maximum(np.trace(covs, axis1=1, axis2=2), 0.0))  # eq. 10
-        lam = np.linalg.eigvalsh(covs)
-        lo, hi = _bounds_from_eigs(lam[:, 0], lam[:, -1], r)  # eq. 13-14
-        return {"r_xi": r, "r_v": r, "lam_xi": hi, "lam_v": hi, "lam_xi_lo": lo, "lam_v_lo": lo}
-    cxx = covs[:, :3, :3]
-    cvv = covs[:, 3:, 3:]
-    r_xi = kappa * np.sqrt(np.maximum(np.trace(cxx, axis1=1, axis2=2), 0.0))
-    r_v = kappa * np.sqrt(np.maximum(np.trace(cvv, axis1=1, axis2=2), 0.0))
-    lx = np.linalg.eigvalsh(cxx)
-    lv = np.linalg.eigvalsh(cvv)
-    lo_xi, hi_xi = _bounds_from_eigs(lx[:, 0], lx[:, -1], r_xi)
-    lo_v, hi_v = _bounds_from_eigs(lv[:, 0], lv[:, -1], r_v)
-    return {
-        "r_xi": r_xi,
-        "r_v": r_v,
-        "lam_xi": hi_xi,
-        "lam_v": hi_v,
-        "lam_xi_lo": lo_xi,
-        "lam_v_lo": lo_v,
-    }
+    out = _surrogate_kernel(np.ascontiguousarray(covs, dtype=np.float64), float(kappa), mode == "joint")
+    keys = ("r_xi", "r_v", "lam_xi", "lam_v", "lam_xi_lo", "lam_v_lo")
+    return {k: out[i] for i, k in enumerate(keys)}
 
 
 def surrogate_set(cov: ArrayLike, kappa: float, mode: AmbiguityMode = "joint") -> SurrogateSet:

@@ -87,8 +87,20 @@ class Obstacle:
 
     @classmethod
     def from_belief(cls, belief: Belief, radius: float) -> Obstacle:
-        """An obstacle of ``radius`` [m] whose state belief is ``belief``."""
-        return cls(belief.mean, belief.cov, radius)
+        """An obstacle of ``radius`` [m] whose state belief is ``belief``.
+
+        The belief was validated when it was made, so only the radius is checked here
+        (this runs once per obstacle per control step).
+        """
+        r = float(radius)
+        if not (math.isfinite(r) and r > 0):
+            raise ParameterError(f"Obstacle radius must be a positive length [m]; got {radius!r}")
+        self = object.__new__(cls)
+        object.__setattr__(self, "mean", belief.mean)
+        object.__setattr__(self, "cov", belief.cov)
+        object.__setattr__(self, "radius", r)
+        object.__setattr__(self, "_belief", belief)
+        return self
 
     @classmethod
     def known(cls, position: ArrayLike, radius: float, velocity: ArrayLike | None = None) -> Obstacle:
@@ -132,6 +144,7 @@ class FilterProblem:
     self_G: FloatArray
     self_h: FloatArray
     problem: ConicProblem
+    capsule_links: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -164,7 +177,6 @@ class FilterResult:
         status: :class:`FilterStatus`.
         solver: backend that produced ``u`` ("passthrough" when ``u_nom`` was feasible).
         pairs: the link–obstacle pairs considered (within the influence distance).
-        pair_links: link name of each pair.
         pair_margin: (P,) ``-residual`` of each pair's constraint at ``u`` (>= 0: satisfied).
         active: (P,) pairs whose constraint is active (margin below ``1e-6``).
         slack: (P + s,) slacks of the relaxed problem (zeros unless ``relaxed``),
@@ -182,7 +194,6 @@ class FilterResult:
     status: FilterStatus
     solver: str
     pairs: ObstaclePairs
-    pair_links: list[str]
     pair_margin: FloatArray
     active: NDArray[np.bool_]
     slack: FloatArray
@@ -192,6 +203,12 @@ class FilterResult:
     iterations: int
     timings: dict[str, float]
     problem: FilterProblem
+
+    @property
+    def pair_links(self) -> list[str]:
+        """Link name of each obstacle pair."""
+        links = self.problem.capsule_links
+        return [links[k] for k in self.pairs.capsule]
 
     @property
     def min_margin(self) -> float:
@@ -276,6 +293,7 @@ class SafetyFilter:
         self._qp_relaxed_solver = make_solver("daqp")
         self._solver_cache: dict[str, SolverBackend] = {}
         self._capsule_links = [c.link for c in robot.capsules]
+        self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi = self._limit_indices()
 
     # ----------------------------------------------------------------- set-up
     @staticmethod
@@ -318,27 +336,35 @@ class SafetyFilter:
         return backend
 
     # ----------------------------------------------------------------- assembly
-    def _bounds(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _limit_indices(self) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]:
+        """q and v indices of the 1-dof joints with finite position limits, and the limits."""
         robot = self.robot
-        vmax = robot.velocity_limit
-        ub = vmax.copy()
-        lb = -vmax
-        # position-limit CBFs on 1-dof joints with finite limits, merged into the box
+        iq, iv = [], []
         for j in range(1, robot.model.njoints):
             jm = robot.model.joints[j]
-            if jm.nq != 1 or jm.nv != 1:
-                continue
-            iq, iv = jm.idx_q, jm.idx_v
-            lo, hi = robot.lower[iq], robot.upper[iq]
-            if np.isfinite(hi) and hi < 1e9:
-                ub[iv] = min(ub[iv], self.limit_alpha * (hi - q[iq]))
-            if np.isfinite(lo) and lo > -1e9:
-                lb[iv] = max(lb[iv], self.limit_alpha * (lo - q[iq]))
+            if jm.nq == 1 and jm.nv == 1:
+                iq.append(jm.idx_q)
+                iv.append(jm.idx_v)
+        iq_a, iv_a = np.array(iq, dtype=np.int64), np.array(iv, dtype=np.int64)
+        lo = robot.lower[iq_a].copy()
+        hi = robot.upper[iq_a].copy()
+        lo[~(np.isfinite(lo) & (lo > -1e9))] = -np.inf
+        hi[~(np.isfinite(hi) & (hi < 1e9))] = np.inf
+        return iq_a, iv_a, lo, hi
+
+    def _bounds(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Box bounds: speed limits merged with the position-limit CBFs
+        ``alpha_l (q_lo - q) <= q_dot <= alpha_l (q_hi - q)``."""
+        vmax = self.robot.velocity_limit
+        ub = vmax.copy()
+        lb = -vmax
+        ub[self._lim_iv] = np.minimum(ub[self._lim_iv], self.limit_alpha * (self._lim_hi - q[self._lim_iq]))
+        lb[self._lim_iv] = np.maximum(lb[self._lim_iv], self.limit_alpha * (self._lim_lo - q[self._lim_iq]))
         # outside the limits both bounds point back inside; keep lb <= ub and |u| <= vmax
-        ub = np.clip(ub, -vmax, vmax)
-        lb = np.clip(lb, -vmax, vmax)
+        ub = np.minimum(np.maximum(ub, -vmax), vmax)
+        lb = np.minimum(np.maximum(lb, -vmax), vmax)
         bad = lb > ub
-        if np.any(bad):
+        if bad.any():
             mid = 0.5 * (lb + ub)
             lb = np.where(bad, mid, lb)
             ub = np.where(bad, mid, ub)
@@ -374,10 +400,12 @@ class SafetyFilter:
         kin = robot.kinematics(qv)
         t1 = time.perf_counter()
         if obstacles:
-            centres = np.array([ob.mean[:3] for ob in obstacles])
+            means = np.array([ob.mean for ob in obstacles])
+            covs = np.array([ob.cov for ob in obstacles])
             radii = np.array([ob.radius for ob in obstacles])
-            pairs = kin.obstacle_pairs(centres, radii, max_distance=self.influence_distance, include_fixed=False)
+            pairs = kin.obstacle_pairs(means[:, :3], radii, max_distance=self.influence_distance, include_fixed=False)
         else:
+            means, covs = np.zeros((0, 6)), np.zeros((0, 6, 6))
             pairs = kin.obstacle_pairs(np.zeros((0, 3)), np.zeros(0))
         if self.self_collision and len(robot.self_collision_pairs):
             sp = kin.self_pairs(max_distance=self.self_influence_distance)
@@ -385,8 +413,8 @@ class SafetyFilter:
             sp = kin.self_pairs(max_distance=-np.inf)
         t2 = time.perf_counter()
         if len(pairs):
-            geom = PairGeometry(pairs.p, pairs.J, pairs.d_s, pairs.obstacle)
-            cons = self.barrier.constraints(geom, [ob.belief for ob in obstacles])
+            geom = PairGeometry.trusted(pairs.p, pairs.J, pairs.d_s, pairs.obstacle)
+            cons = self.barrier.constraints_from_arrays(geom, means, covs)
         else:
             cons = ConstraintBatch.empty(robot.nv)
         # self-collision: d_dot = grad . u >= -alpha_s (d - margin)  <=>  -grad . u <= alpha_s (d - margin)
@@ -394,25 +422,17 @@ class SafetyFilter:
         self_h = self.self_alpha * (sp.distance - self.self_margin)
         lb, ub = self._bounds(qv)
         W = self._weight_matrix(qv)
-        lin = cons.linear_rows if len(cons) else np.zeros(0, dtype=bool)
-        # linear barrier rows join the linear block; true cones stay cones
-        G = np.vstack([self_G, -cons.c[lin]]) if len(cons) else self_G
-        h = np.concatenate([self_h, cons.d[lin]]) if len(cons) else self_h
-        cone_idx = ~lin
-        problem = ConicProblem(
-            P=2.0 * W,
-            q=-2.0 * W @ un,
-            lb=lb,
-            ub=ub,
-            G=G,
-            h=h,
-            A=cons.A[cone_idx],
-            b=cons.b[cone_idx],
-            c=cons.c[cone_idx],
-            d=cons.d[cone_idx],
-        )
+        # a linear method's rows join the linear block; a cone method's rows stay cones
+        # (a row whose cone part is zero is still exact as a cone)
+        if cons.m == 0:
+            G, h = np.vstack((self_G, -cons.c)), np.concatenate((self_h, cons.d))
+            cA, cb, cc, cd = cons.A[:0], cons.b[:0], cons.c[:0], cons.d[:0]
+        else:
+            G, h = self_G, self_h
+            cA, cb, cc, cd = cons.A, cons.b, cons.c, cons.d
+        problem = ConicProblem(P=2.0 * W, q=-2.0 * W @ un, lb=lb, ub=ub, G=G, h=h, A=cA, b=cb, c=cc, d=cd)
         t3 = time.perf_counter()
-        fp = FilterProblem(qv, un, W, lb, ub, pairs, cons, sp, self_G, self_h, problem,
+        fp = FilterProblem(qv, un, W, lb, ub, pairs, cons, sp, self_G, self_h, problem, self._capsule_links,
                            {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2})
         return fp, nominal_valid
 
@@ -436,8 +456,7 @@ class SafetyFilter:
         timings = dict(fp.timings)
         timings["solve"] = t_end - t_solve
         timings["total"] = t_end - t_start
-        res = fp.obstacle_constraints.residual(u) if len(fp.obstacle_constraints) else np.zeros(0)
-        margin = -res
+        margin = -fp.obstacle_constraints.residual(u)
         n_obs = len(fp.pairs)
         violated = np.nonzero(slack[:n_obs] > 1e-9)[0] if slack.size else np.zeros(0, dtype=np.int64)
         return FilterResult(
@@ -445,7 +464,6 @@ class SafetyFilter:
             status=status,
             solver=solver,
             pairs=fp.pairs,
-            pair_links=[self._capsule_links[k] for k in fp.pairs.capsule],
             pair_margin=margin,
             active=margin < 1e-6,
             slack=slack,
@@ -535,7 +553,7 @@ class SafetyFilter:
         backend = self._relaxed_solver if relaxed.has_cones else self._qp_relaxed_solver
         try:
             sol: Solution = backend.solve(relaxed)
-        except Exception:  # noqa: BLE001 - a dependency's failure must end in the documented fallback
+        except Exception:
             return None
         if not sol.found or not np.all(np.isfinite(sol.x)):
             return None

@@ -129,6 +129,40 @@ def point_jacobians(points: FloatArray, capsule: IntArray, J_world: FloatArray, 
 
 
 @njit(cache=True)
+def distance_gradients(
+    p1: FloatArray,
+    p2: FloatArray,
+    normal: FloatArray,
+    pairs: IntArray,
+    J_world: FloatArray,
+    support: FloatArray,
+) -> FloatArray:
+    """``d distance / dq = n^T (J_p1 - J_p2)`` (S, nv) of capsule pairs, without forming the Jacobians.
+
+    With ``J_p = S (J_lin - skew(p) J_ang)``: ``n^T J_p = S (n^T J_lin + (p x n)^T J_ang)``.
+    """
+    S = p1.shape[0]
+    nv = J_world.shape[1]
+    out = np.empty((S, nv))
+    for s in range(S):
+        nx, ny, nz = normal[s, 0], normal[s, 1], normal[s, 2]
+        # p x n for both points
+        c1x = p1[s, 1] * nz - p1[s, 2] * ny
+        c1y = p1[s, 2] * nx - p1[s, 0] * nz
+        c1z = p1[s, 0] * ny - p1[s, 1] * nx
+        c2x = p2[s, 1] * nz - p2[s, 2] * ny
+        c2y = p2[s, 2] * nx - p2[s, 0] * nz
+        c2z = p2[s, 0] * ny - p2[s, 1] * nx
+        i, j = pairs[s, 0], pairs[s, 1]
+        for c in range(nv):
+            lin = nx * J_world[0, c] + ny * J_world[1, c] + nz * J_world[2, c]
+            a1 = c1x * J_world[3, c] + c1y * J_world[4, c] + c1z * J_world[5, c]
+            a2 = c2x * J_world[3, c] + c2y * J_world[4, c] + c2z * J_world[5, c]
+            out[s, c] = support[i, c] * (lin + a1) - support[j, c] * (lin + a2)
+    return out
+
+
+@njit(cache=True)
 def _closest_segment_segment(a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArray) -> tuple[float, float]:
     d1 = b1 - a1
     d2 = b2 - a2
@@ -259,8 +293,8 @@ class SelfPairs:
         distance: (S,) signed surface distance [m].
         p1, p2: (S, 3) closest points on the two segments [m].
         normal: (S, 3) unit vector from ``p2`` towards ``p1``.
-        J1, J2: (S, 3, nv) Jacobians of ``p1``, ``p2`` held on their links.
-        gradient: (S, nv) ``d distance / dq = n^T (J1 - J2)``.
+        gradient: (S, nv) ``d distance / dq = n^T (J1 - J2)``, with ``J1``, ``J2`` the
+            Jacobians of ``p1``, ``p2`` held on their links.
     """
 
     pair: IntArray
@@ -268,8 +302,6 @@ class SelfPairs:
     p1: FloatArray
     p2: FloatArray
     normal: FloatArray
-    J1: FloatArray
-    J2: FloatArray
     gradient: FloatArray
 
     def __len__(self) -> int:
@@ -278,12 +310,3 @@ class SelfPairs:
     def select(self, mask: NDArray[np.bool_] | IntArray) -> SelfPairs:
         """A subset of the pairs (boolean mask or index array)."""
         return SelfPairs(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
-
-
-def unit(v: FloatArray, fallback: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
-    """Row-wise unit vectors of ``v`` (n, 3) and their norms; zero rows get ``fallback``."""
-    norm = np.linalg.norm(v, axis=1)
-    fb = np.array([0.0, 0.0, 1.0]) if fallback is None else fallback
-    safe = norm > _EPS
-    out = np.where(safe[:, None], v / np.where(safe, norm, 1.0)[:, None], fb)
-    return out, norm

@@ -143,10 +143,10 @@ class NominalController(abc.ABC):
         """Nominal joint velocities ``u_nom`` (nv,) [rad/s] at configuration ``q`` (nq,)."""
         qv = self.robot.check_q(q)
         u = self._command(qv)
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             raise SolverError(f"{type(self).__name__} returned a non-finite command {u} at q = {qv}")
         vl = self.robot.velocity_limit
-        return np.clip(u, -vl, vl)
+        return np.minimum(np.maximum(u, -vl), vl)  # np.clip costs a few µs more
 
     @abc.abstractmethod
     def _command(self, q: FloatArray) -> FloatArray:
@@ -173,12 +173,15 @@ class NominalController(abc.ABC):
 class JointBoxLimit(mink.Limit):
     r"""Joint position and speed limits as one box on ``dq = v dt`` (a fast mink limit).
 
-    Row for row the same constraint as ``mink.ConfigurationLimit(model, gain)`` together
-    with ``mink.VelocityLimit(model, velocity_limit)`` for 1-dof joints::
+    Inside the joint limits, the same constraint as ``mink.ConfigurationLimit(model, gain)``
+    together with ``mink.VelocityLimit(model, velocity_limit)`` for 1-dof joints::
 
         -min(gain (q - q_lower), v_max dt) <= dq <= min(gain (q_upper - q), v_max dt)
 
-    but built with a few vectorised operations (joint order: the MuJoCo model's dofs).
+    built with a few vectorised operations (joint order: the MuJoCo model's dofs). Outside
+    a limit by more than one step can undo (mink's pair is then infeasible and
+    ``solve_ik`` raises), each bound is clipped to ``[-v_max dt, v_max dt]``: the joint
+    heads back at full speed.
 
     Args:
         scene: the MuJoCo scene (its joints must all be hinges or slides).
@@ -207,8 +210,12 @@ class JointBoxLimit(mink.Limit):
     def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float) -> mink.Constraint:
         q = configuration.q[self._qposadr]
         step = self.v_max * dt
+        # outside a limit, head back at most at full speed (mink's pair would be infeasible there)
         h = np.concatenate(
-            [np.minimum(self.gain * (self.upper - q), step), np.minimum(self.gain * (q - self.lower), step)]
+            [
+                np.minimum(np.maximum(self.gain * (self.upper - q), -step), step),
+                np.minimum(np.maximum(self.gain * (q - self.lower), -step), step),
+            ]
         )
         return mink.Constraint(G=self._G, h=h)
 
@@ -280,7 +287,9 @@ class MinkNominal(NominalController):
             self.posture_task.set_target(self.scene.qpos_from_q(robot.home))
             self.tasks.append(self.posture_task)
         vl = robot.velocity_limit
-        velocities = {robot.model.names[j]: float(vl[robot.model.joints[j].idx_v]) for j in range(1, robot.model.njoints)}
+        velocities = {
+            robot.model.names[j]: float(vl[robot.model.joints[j].idx_v]) for j in range(1, robot.model.njoints)
+        }
         if limits == "mink":
             self.limits: list[mink.Limit] = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, velocities)]
         elif limits == "box":
@@ -295,7 +304,7 @@ class MinkNominal(NominalController):
         self.ee_task.set_orientation_cost(0.0 if self._target_rotation is None else self.orientation_cost)
 
     def _command(self, q: FloatArray) -> FloatArray:
-        self.scene.qpos_from_q(q, out=self._qpos)
+        self.scene.qpos_from_q(q, out=self._qpos, validate=False)
         self.configuration.update(self._qpos)
         if self._target_rotation is None:
             # position only: keep the current orientation as the target's, so the se(3) log's
@@ -410,10 +419,12 @@ class PlacoNominal(NominalController):
         self.orientation_task = self.solver.add_orientation_task(frame, np.eye(3))
         self.orientation_task.configure("ee_orientation", "soft", self.orientation_cost**2)
         # posture: 1-dof joints only (placo's joints task takes one value per joint)
-        self._posture_names = [n for j, n in zip(range(1, robot.model.njoints), names, strict=True)
-                               if robot.model.joints[j].nq == 1]
-        self._posture_q = np.array([robot.model.joints[robot.model.getJointId(n)].idx_q for n in self._posture_names],
-                                   dtype=np.int64)
+        self._posture_names = [
+            n for j, n in zip(range(1, robot.model.njoints), names, strict=True) if robot.model.joints[j].nq == 1
+        ]
+        self._posture_q = np.array(
+            [robot.model.joints[robot.model.getJointId(n)].idx_q for n in self._posture_names], dtype=np.int64
+        )
         self._posture_home = robot.home[self._posture_q]
         self.posture_task = None
         if self.posture_cost > 0 and self._posture_names:
@@ -457,42 +468,36 @@ class PlacoNominal(NominalController):
 
 
 # ------------------------------------------------------------------ mink with collisions
-class _ExplicitPairsCollisionLimit(mink.CollisionAvoidanceLimit):
-    """mink's collision limit on exactly the geom id pairs given.
+def collision_geom_groups(scene: MujocoScene) -> list[tuple[list[int], list[int]]]:
+    """The geom groups handed to mink's collision-avoidance limit: ``[(robot, obstacles)]``.
 
-    mink's own pair builder drops pairs whose bodies are "parent and child" after welding;
-    a mocap obstacle is welded to the world, so it would drop every pair between an obstacle
-    and the first moving link (whose parent, the base, is welded to the world too).
+    ``robot`` is every URDF collision geom on a moving body (geoms welded to the base have a
+    zero Jacobian: their rows could only make the QP infeasible), ``obstacles`` every
+    obstacle sphere; no self-collision pairs. mink then forms every robot × obstacle pair
+    and keeps those that pass its filters (not welded together, not parent and child, and
+    MuJoCo's contype/conaffinity test: hence ``obstacle_contacts=True`` in the scene). A
+    mocap obstacle is its own weld (not the world's), so no robot link is filtered out.
     """
-
-    def _construct_geom_id_pairs(self, geom_pairs: Any) -> list[tuple[int, int]]:
-        return [(int(a), int(b)) for a, b in geom_pairs]
-
-
-def collision_geom_pairs(scene: MujocoScene) -> list[tuple[int, int]]:
-    """Robot–obstacle geom id pairs for mink's collision-avoidance limit.
-
-    Every URDF collision geom on a moving body (geoms welded to the base have a zero
-    Jacobian, so their rows could only make the QP infeasible) against every obstacle geom,
-    kept where MuJoCo's contype/conaffinity test lets them touch; no self-collision pairs.
-    """
-    m = scene.model
-    pairs = []
-    for g in scene.robot_geom_ids[scene.robot_geom_moving]:
-        for o in scene.obstacle_geom_ids:
-            if (m.geom_contype[g] & m.geom_conaffinity[o]) or (m.geom_contype[o] & m.geom_conaffinity[g]):
-                pairs.append((int(g), int(o)))
-    return pairs
+    robot = [int(g) for g in scene.robot_geom_ids[scene.robot_geom_moving]]
+    return [(robot, [int(g) for g in scene.obstacle_geom_ids])]
 
 
 class MinkCollisionIK(MinkNominal):
     """:class:`MinkNominal` plus mink's ``CollisionAvoidanceLimit`` against obstacle spheres.
 
     The obstacles are mocap spheres of the MuJoCo scene (``obstacle_contacts=True``);
-    geom pairs are :func:`collision_geom_pairs`. For each pair closer than
-    ``detection_distance`` mink adds the row (``d`` the geom distance [m], ``n`` the normal)::
+    geom pairs come from :func:`collision_geom_groups`. For each pair closer than
+    ``detection_distance`` mink adds one row on the step ``dq = v dt`` (``d`` the geom
+    distance [m], ``n`` the unit normal, ``J`` the point Jacobians)::
 
-        -n^T (J_obstacle - J_robot) v <= collision_gain (d - min_distance) / dt
+        -n^T (J_obstacle - J_robot) dq <= collision_gain (d - min_distance)
+
+    i.e. one step closes at most the fraction ``collision_gain`` of the gap. mink writes its
+    bound as ``mink_gain (d - min_distance) / dt`` although its QP variable is ``dq``, not
+    ``v`` (its other limits are in ``dq`` units); so this class passes
+    ``mink_gain = collision_gain * dt``. With mink's gain taken literally (0.85 at
+    dt = 0.01 s), a step may close 85 times the gap and the arm ran 5-6 mm into a sphere
+    in the tests, against 0.3-0.5 mm this way.
 
     Call :meth:`set_obstacles` before :meth:`command` when the obstacles move.
 
@@ -501,7 +506,7 @@ class MinkCollisionIK(MinkNominal):
         obstacle_radii: (m,) sphere radii [m].
         min_distance: distance mink keeps between geoms [m].
         detection_distance: pairs farther apart than this are ignored [m].
-        collision_gain: mink's gain in (0, 1] on the approach speed.
+        collision_gain: fraction in (0, 1] of the gap one step may close (see above).
         **kwargs: passed to :class:`MinkNominal` (``dt``, ``gain``, costs, ``solver``).
     """
 
@@ -514,12 +519,14 @@ class MinkCollisionIK(MinkNominal):
         *,
         min_distance: float = 0.0,
         detection_distance: float = 0.1,
-        collision_gain: float = 0.85,
+        collision_gain: float = 0.5,
         **kwargs: Any,
     ) -> None:
         if "scene" in kwargs:
             raise ParameterError("MinkCollisionIK builds its own scene; do not pass scene")
-        if not (math.isfinite(min_distance) and math.isfinite(detection_distance) and detection_distance > min_distance):
+        if not (
+            math.isfinite(min_distance) and math.isfinite(detection_distance) and detection_distance > min_distance
+        ):
             raise ParameterError(
                 f"need finite min_distance < detection_distance [m], got {min_distance} and {detection_distance}"
             )
@@ -527,14 +534,15 @@ class MinkCollisionIK(MinkNominal):
             raise ParameterError(f"collision_gain must be in (0, 1], got {collision_gain}")
         scene = build_scene(robot, obstacle_radii, actuation="none", obstacle_contacts=True)
         super().__init__(robot, scene=scene, **kwargs)
-        self.geom_pairs = collision_geom_pairs(scene)
-        self.collision_limit = _ExplicitPairsCollisionLimit(
+        self.collision_limit = mink.CollisionAvoidanceLimit(
             scene.model,
-            self.geom_pairs,
-            gain=collision_gain,
+            collision_geom_groups(scene),  # type: ignore[arg-type]  # geom ids are valid geoms
+            gain=collision_gain * self.dt,  # mink divides by dt, see the class docstring
             minimum_distance_from_collisions=float(min_distance),
             collision_detection_distance=float(detection_distance),
         )
+        #: the (robot geom, obstacle geom) id pairs mink checks, sorted
+        self.geom_pairs: list[tuple[int, int]] = sorted((int(a), int(b)) for a, b in self.collision_limit.geom_id_pairs)
         self.limits.append(self.collision_limit)
 
     def set_obstacles(self, centres: Any) -> None:
@@ -548,16 +556,14 @@ class MinkCollisionIK(MinkNominal):
         self.configuration.data.mocap_pos[self.scene.obstacle_mocap_ids] = C
 
     def geom_distances(self, q: Any) -> FloatArray:
-        """Signed distance [m] of each geom pair of :attr:`geom_pairs` at ``q`` (up to 1 m)."""
+        """Signed distance [m] of each geom pair of :attr:`geom_pairs` at ``q`` (capped at 1 m)."""
         self.configuration.update(self.scene.qpos_from_q(q))
         fromto = np.zeros(6)
         m, d = self.scene.model, self.configuration.data
         return np.array([mujoco.mj_geomDistance(m, d, a, b, 1.0, fromto) for a, b in self.geom_pairs])
 
 
-def mink_collision_ik(
-    robot: Robot, obstacle_radii: Sequence[float] | FloatArray, **kwargs: Any
-) -> MinkCollisionIK:
+def mink_collision_ik(robot: Robot, obstacle_radii: Sequence[float] | FloatArray, **kwargs: Any) -> MinkCollisionIK:
     """A :class:`MinkCollisionIK` for ``robot`` and spheres of ``obstacle_radii`` [m] (see there)."""
     return MinkCollisionIK(robot, obstacle_radii, **kwargs)
 

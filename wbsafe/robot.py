@@ -35,6 +35,7 @@ from wbsafe.geometry import (
     ObstaclePairs,
     SelfPairs,
     capsule_endpoints,
+    distance_gradients,
     point_jacobians,
     segment_pairs,
     sphere_pairs,
@@ -648,7 +649,5 @@ class KinematicState:
             self.a, self.b, robot.capsule_radius, robot.self_collision_pairs, robot._cap_reach, float(max_distance)
         )
         pairs = robot.self_collision_pairs[rows]
-        J1 = point_jacobians(p1, pairs[:, 0], self.J_world, robot._cap_support)
-        J2 = point_jacobians(p2, pairs[:, 1], self.J_world, robot._cap_support)
-        grad = np.einsum("si,sij->sj", n, J1 - J2)
-        return SelfPairs(pair=pairs, distance=dist, p1=p1, p2=p2, normal=n, J1=J1, J2=J2, gradient=grad)
+        grad = distance_gradients(p1, p2, n, pairs, self.J_world, robot._cap_support)
+        return SelfPairs(pair=pairs, distance=dist, p1=p1, p2=p2, normal=n, gradient=grad)

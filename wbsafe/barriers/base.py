@@ -30,8 +30,10 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from wbsafe.barriers._kernels import pair_basics
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import NonFiniteError, ParameterError, ShapeError
+from wbsafe.solvers.base import cone_values
 
 __all__ = ["Barrier", "Constraint", "ConstraintBatch", "PairGeometry"]
 
@@ -93,6 +95,17 @@ class PairGeometry:
             d_s=np.array([d_s], dtype=np.float64),
             obstacle=np.array([obstacle], dtype=np.intp),
         )
+
+    @classmethod
+    def trusted(cls, p: FloatArray, J: FloatArray, d_s: FloatArray, obstacle: NDArray[np.intp]) -> PairGeometry:
+        """Wrap arrays that wbsafe's own geometry made (float64, right shapes, finite),
+        skipping validation: this runs every control step."""
+        self = object.__new__(cls)
+        object.__setattr__(self, "p", p)
+        object.__setattr__(self, "J", J)
+        object.__setattr__(self, "d_s", d_s)
+        object.__setattr__(self, "obstacle", obstacle)
+        return self
 
     @classmethod
     def empty(cls, nv: int) -> PairGeometry:
@@ -284,8 +297,9 @@ class ConstraintBatch:
         uu = np.asarray(u, dtype=np.float64)
         if uu.shape != (self.nv,):
             raise ShapeError(f"u must have shape ({self.nv},); got {uu.shape}")
-        cone = np.linalg.norm(self.A @ uu + self.b, axis=1)
-        return cone - self.c @ uu - self.d
+        if self.m == 0:
+            return np.asarray(-self.c @ uu - self.d)
+        return np.asarray(cone_values(self.A, self.b, self.c, self.d, np.ascontiguousarray(uu)))
 
     def select(self, mask: ArrayLike) -> ConstraintBatch:
         """The constraints picked by a boolean mask (P,) or an integer index array."""
@@ -333,19 +347,26 @@ def check_choice(owner: str, name: str, value: str, choices: Sequence[str]) -> s
 
 @dataclass(frozen=True, eq=False)
 class PairStates:
-    """Belief means gathered per pair, with the per-obstacle stacks they came from.
+    """Belief means gathered per pair, the per-obstacle stacks, and shared per-pair terms.
 
     Attributes:
         delta: ``p - mu_xi`` [m], (P, 3).
         mu_v: Mean obstacle velocity of each pair [m/s], (P, 3).
         means: Per-obstacle means (M, 6).
         covs: Per-obstacle covariances (M, 6, 6).
+        c: ``2 J^T delta`` (P, nv): the ``c`` of every barrier's constraint.
+        dist: ``||delta||`` [m], (P,).
+        core: ``-2 delta^T mu_v + alpha ||delta||^2`` (P,): the nominal row's ``d`` is
+            ``core - alpha d^2``.
     """
 
     delta: FloatArray
     mu_v: FloatArray
     means: FloatArray
     covs: FloatArray
+    c: FloatArray
+    dist: FloatArray
+    core: FloatArray
 
 
 class Barrier(abc.ABC):
@@ -390,6 +411,12 @@ class Barrier(abc.ABC):
             A batch of P constraints on ``u`` (nv,).
         """
         return self._build(geom, self._pair_states(geom, beliefs))
+
+    def constraints_from_arrays(self, geom: PairGeometry, means: FloatArray, covs: FloatArray) -> ConstraintBatch:
+        """Like :meth:`constraints`, with the beliefs already stacked: ``means`` (M, 6),
+        ``covs`` (M, 6, 6), validated by the caller (the filter's per-step path)."""
+        delta, mu_v, c, dist, core = pair_basics(geom.p, geom.J, geom.obstacle, means, self.alpha)
+        return self._build(geom, PairStates(delta=delta, mu_v=mu_v, means=means, covs=covs, c=c, dist=dist, core=core))
 
     def constraint(self, p: ArrayLike, J: ArrayLike, d_s: float, belief: Belief) -> Constraint:
         """Single-pair convenience: ``p`` (3,) [m], ``J`` (3, nv), ``d_s`` [m]."""
@@ -461,12 +488,12 @@ class Barrier(abc.ABC):
         M = len(beliefs)
         self._check_indices(geom, M)
         if M:
-            means = np.stack([b.mean for b in beliefs])
-            covs = np.stack([b.cov for b in beliefs])
+            means = np.array([b.mean for b in beliefs])
+            covs = np.array([b.cov for b in beliefs])
         else:
             means, covs = np.zeros((0, 6)), np.zeros((0, 6, 6))
-        m = means[geom.obstacle]
-        return PairStates(delta=geom.p - m[:, :3], mu_v=m[:, 3:], means=means, covs=covs)
+        delta, mu_v, c, dist, core = pair_basics(geom.p, geom.J, geom.obstacle, means, self.alpha)
+        return PairStates(delta=delta, mu_v=mu_v, means=means, covs=covs, c=c, dist=dist, core=core)
 
     def _nominal_rows(self, geom: PairGeometry, st: PairStates, d: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``c`` and ``d`` of the nominal row ``G_nom(u) <= 0`` as ``0 <= c^T u + d``.
@@ -477,10 +504,7 @@ class Barrier(abc.ABC):
         Args:
             d: Safety distance of each pair [m], (P,).
         """
-        delta = st.delta
-        c = 2.0 * np.einsum("pi,pij->pj", delta, geom.J)
-        dn = -2.0 * np.sum(delta * st.mu_v, axis=1) + self.alpha * (np.sum(delta * delta, axis=1) - d**2)
-        return c, dn
+        return st.c, st.core - self.alpha * d**2
 
     @staticmethod
     def _linear_batch(c: FloatArray, d: FloatArray) -> ConstraintBatch:

@@ -72,15 +72,14 @@ class DrcbfBarrier(Barrier):
         lam = s["lam_xi"][idx]
         coef = 2.0 * r + 2.0 * self._tau * np.sqrt(lam)
         d = geom.d_s + self.margin
-        speed = np.linalg.norm(st.mu_v, axis=1)
+        speed = np.linalg.norm(st.means[:, 3:], axis=1)[idx]
         const = self.alpha * d**2 + ((speed + r) ** 2 + self.n * lam) / (self.alpha * self.eps)
         return coef, const
 
     def _build(self, geom: PairGeometry, st: PairStates) -> ConstraintBatch:
         coef, const = self._terms(geom, st)
-        c = 2.0 * np.einsum("pi,pij->pj", st.delta, geom.J)
         A = coef[:, None, None] * geom.J
-        return ConstraintBatch(A, np.zeros((geom.P, 3)), c, -const)
+        return ConstraintBatch(A, np.zeros((geom.P, 3)), st.c, -const)
 
     def cvar_bound(self, u: ArrayLike, geom: PairGeometry, beliefs: Sequence[Belief]) -> FloatArray:
         """Theorem 1's upper bound on ``sup CVaR_{1-eps}[G]`` over the set, (P,) [m^2/s].

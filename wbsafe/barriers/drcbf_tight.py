@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from wbsafe.ambiguity import AMBIGUITY_MODES, AmbiguityMode, chi3_tail_moments, surrogate_arrays, tau
+from wbsafe.barriers._kernels import scaled_cones
 from wbsafe.barriers.base import (
     Barrier,
     ConstraintBatch,
@@ -129,21 +130,18 @@ class DrcbfTightBarrier(Barrier):
     def _build(self, geom: PairGeometry, st: PairStates) -> ConstraintBatch:
         c, d_nom = self._nominal_rows(geom, st, geom.d_s + self.margin)
         C_xi, C_v, T = self._terms(geom, st)
-        dist = np.linalg.norm(st.delta, axis=1)
-        zc = self.alpha * st.delta - st.mu_v  # z_xi = J u + zc
+        # z_xi = J u + (alpha delta - mu_v): the cone part is C_xi z_xi
         if self.ambiguity == "per-block":
-            d = d_nom - C_v * dist - T
+            d = d_nom - C_v * st.dist - T
             if not np.any(C_xi):
                 return self._linear_batch(c, d)
-            A = C_xi[:, None, None] * geom.J
-            b = C_xi[:, None] * zc
+            A, b = scaled_cones(geom.J, st.delta, st.mu_v, C_xi, self.alpha, False)
             return ConstraintBatch(A, b, c, d)
         d = d_nom - T
         if not np.any(C_xi):
             return self._linear_batch(c, d)
-        A = np.zeros((geom.P, 4, geom.nv))
-        A[:, :3, :] = C_xi[:, None, None] * geom.J
-        b = np.concatenate([C_xi[:, None] * zc, (C_xi * dist)[:, None]], axis=1)
+        # joint ball: C ||[z_xi; delta]||, the 4th row carrying ||delta|| (z_v = delta)
+        A, b = scaled_cones(geom.J, st.delta, st.mu_v, C_xi, self.alpha, True)
         return ConstraintBatch(A, b, c, d)
 
     def cvar_bound(self, u: ArrayLike, geom: PairGeometry, beliefs: Sequence[Belief]) -> FloatArray:

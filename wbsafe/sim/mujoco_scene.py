@@ -8,7 +8,9 @@ What :func:`prepare_urdf` changes in the URDF, and why:
 
 * ``package://`` (and relative) mesh paths become absolute: MuJoCo does not know packages.
 * ``<visual>`` elements are dropped: MuJoCo cannot read the ``.dae`` meshes they name, and
-  the scene is for physics and ground-truth geometry.
+  the scene is for physics and ground-truth geometry. (So the compiler's ``discardvisual``
+  is turned off: it would also delete every geom with ``contype = conaffinity = 0``, which
+  is what the ghost obstacles and capsule geoms are.)
 * Joints that the :class:`~wbsafe.robot.Robot` locked (removed from its Pinocchio model,
   e.g. panda's fingers at 0.02 m) become ``type="fixed"``; their ``<origin>`` is moved by
   the locked value along the joint axis (prismatic: ``xyz += R(rpy) axis value``; revolute:
@@ -64,7 +66,6 @@ from wbsafe.robot import Robot, as_vector
 from wbsafe.robot_spec import read_robot_spec, resolve_package_path
 
 FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 Actuation = Literal["velocity", "none"]
 
@@ -182,7 +183,7 @@ def _prepare_urdf_cached(path_str: str, dirs: tuple[str, ...], locked: tuple[tup
         if not resolved.is_absolute():
             resolved = path.parent / resolved
         mesh.set("filename", str(resolved.resolve()))
-    joints = {j.get("name"): j for j in root.findall("joint")}
+    joints = {j.get("name", ""): j for j in root.findall("joint")}
     for name, value in locked:
         if name not in joints:
             raise ParameterError(f"locked joint {name!r} is not a joint of URDF {path}; joints are {sorted(joints)}")
@@ -200,9 +201,10 @@ def write_prepared_urdf(robot: Robot, locked_joints: Mapping[str, float] | None 
     out = Path(tempfile.gettempdir()) / "wbsafe_urdf" / f"{robot.name}_{digest}.urdf"
     if not out.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_suffix(f".{id(text)}.tmp")
-        tmp.write_text(text)
-        tmp.replace(out)
+        # write then rename, so a concurrent process never reads a half-written file
+        with tempfile.NamedTemporaryFile("w", dir=out.parent, suffix=".tmp", delete=False) as f:
+            f.write(text)
+        Path(f.name).replace(out)
     return out
 
 
@@ -215,7 +217,7 @@ def _mujoco_urdf(text: str) -> str:
     comp = mj.find("compiler")
     if comp is None:
         comp = ET.SubElement(mj, "compiler")
-    comp.set("discardvisual", "true")
+    comp.set("discardvisual", "false")  # <visual> was removed by prepare_urdf
     comp.set("fusestatic", "false")
     comp.set("strippath", "false")
     comp.set("balanceinertia", "true")
@@ -329,9 +331,12 @@ class MujocoScene:
         return len(self.obstacle_radii)
 
     # ------------------------------------------------------------------ joint maps
-    def qpos_from_q(self, q: Any, out: FloatArray | None = None) -> FloatArray:
-        """MuJoCo ``qpos`` (model.nq,) for the Pinocchio configuration ``q`` (nq,)."""
-        qv = self.robot.check_q(q)
+    def qpos_from_q(self, q: Any, out: FloatArray | None = None, *, validate: bool = True) -> FloatArray:
+        """MuJoCo ``qpos`` (model.nq,) for the Pinocchio configuration ``q`` (nq,).
+
+        ``validate=False`` skips the shape/finiteness check, for a ``q`` already checked.
+        """
+        qv = self.robot.check_q(q) if validate else q
         qpos: FloatArray = np.zeros(self.model.nq) if out is None else out
         qpos[self._simple_qpos] = qv[self._simple_q]
         if len(self._cont_q):
@@ -510,6 +515,9 @@ def build_scene(
 
     spec = mujoco.MjSpec.from_string(_mujoco_urdf(prepare_urdf(robot, locked_joints)))
     spec.modelname = robot.name
+    # <visual> is gone from the text already; left on, discardvisual would also delete every
+    # geom added below with contype = conaffinity = 0 (ghost obstacles, capsules) at compile
+    spec.compiler.discardvisual = False
     spec.option.timestep = float(timestep)
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
@@ -546,9 +554,7 @@ def build_scene(
             if np.linalg.norm(b - a) < 1e-9:
                 body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[cap.radius, 0, 0], pos=a, **common)
             else:
-                body.add_geom(
-                    type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[cap.radius, 0, 0], fromto=np.r_[a, b], **common
-                )
+                body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[cap.radius, 0, 0], fromto=np.r_[a, b], **common)
             capsule_geoms.append(name)
 
     con = 1 if obstacle_contacts else 0

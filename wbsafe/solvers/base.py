@@ -17,9 +17,29 @@ import abc
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+
+
+@njit(cache=True)
+def cone_values(A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, x: FloatArray) -> FloatArray:
+    """``f_i(x) = ||A_i x + b_i|| - c_i^T x - d_i`` (k,), one compiled loop."""
+    k, m, n = A.shape
+    f = np.empty(k)
+    for i in range(k):
+        s = 0.0
+        for r in range(m):
+            y = b[i, r]
+            for j in range(n):
+                y += A[i, r, j] * x[j]
+            s += y * y
+        lin = d[i]
+        for j in range(n):
+            lin += c[i, j] * x[j]
+        f[i] = np.sqrt(s) - lin
+    return f
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,8 +79,9 @@ class ConicProblem:
         """``||A_i x + b_i|| - c_i^T x - d_i`` (k,): ``<= 0`` where cone i holds."""
         if self.A.shape[0] == 0:
             return np.zeros(0)
-        y = np.einsum("kmn,n->km", self.A, x) + self.b
-        return np.asarray(np.linalg.norm(y, axis=1) - self.c @ x - self.d)
+        if self.A.shape[1] == 0:
+            return np.asarray(-self.c @ x - self.d)
+        return np.asarray(cone_values(self.A, self.b, self.c, self.d, np.ascontiguousarray(x, dtype=float)))
 
     def linear_residual(self, x: FloatArray) -> FloatArray:
         """``G x - h`` (r,): ``<= 0`` where row i holds."""
@@ -68,9 +89,12 @@ class ConicProblem:
 
     def max_violation(self, x: FloatArray) -> float:
         """Largest violation of any constraint (box, rows, cones); ``<= 0`` when feasible."""
-        parts = [self.lb - x, x - self.ub, self.linear_residual(x), self.cone_residual(x)]
-        vals = [float(np.max(p)) for p in parts if p.size]
-        return max(vals) if vals else 0.0
+        worst = max(float((self.lb - x).max(initial=-np.inf)), float((x - self.ub).max(initial=-np.inf)))
+        if self.G.shape[0]:
+            worst = max(worst, float((self.G @ x - self.h).max()))
+        if self.A.shape[0]:
+            worst = max(worst, float(self.cone_residual(x).max()))
+        return worst if np.isfinite(worst) else 0.0
 
     def objective(self, x: FloatArray) -> float:
         """``1/2 x^T P x + q^T x``."""

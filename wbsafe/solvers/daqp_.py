@@ -7,7 +7,7 @@ and a solve in about 10 µs (measured here, 6 variables and 20 rows).
 from __future__ import annotations
 
 import time
-from ctypes import c_int
+from typing import Any
 
 import numpy as np
 
@@ -16,25 +16,47 @@ from wbsafe.solvers.base import ConicProblem, FloatArray, Solution, SolverBacken
 _INF = 1e30
 
 
+_STATUS = {
+    1: "solved",
+    2: "solved (soft constraints violated)",
+    -1: "infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "non-convex",
+    -6: "initial set infeasible",
+}
+
+
 def solve_qp_daqp(
-    P: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray
-) -> tuple[bool, FloatArray, str, int]:
-    """``min 1/2 x'Px + q'x  s.t. lb <= x <= ub, G x <= h`` with DAQP: (found, x, status, iters)."""
+    P: FloatArray,
+    q: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    G: FloatArray,
+    h: FloatArray,
+    with_duals: bool = False,
+) -> Any:
+    """``min 1/2 x'Px + q'x  s.t. lb <= x <= ub, G x <= h`` with DAQP.
+
+    Returns ``(found, x, status, iterations)``, and the duals (n + r,) (bounds first)
+    when ``with_duals``.
+    """
     import daqp
 
     n = q.shape[0]
     r = G.shape[0]
-    bupper = np.concatenate([ub, h])
-    blower = np.concatenate([lb, np.full(r, -_INF)])
-    sense = np.zeros(n + r, dtype=c_int)
-    x, _, exitflag, info = daqp.solve(P, q, G if r else np.zeros((0, n)), bupper, blower, sense)
+    bupper = np.concatenate((ub, h))
+    blower = np.concatenate((lb, np.full(r, -_INF)))
+    sense = np.zeros(n + r, dtype=np.intc)  # DAQP's C int flags (np.intc is ctypes.c_int)
+    x, _, exitflag, info = daqp.solve(P, q, G, bupper, blower, sense)
     found = exitflag >= 1
-    status = {1: "solved", 2: "solved (soft constraints violated)", -1: "infeasible",
-              -2: "cycling", -3: "unbounded", -4: "iteration limit", -5: "non-convex", -6: "initial set infeasible"}.get(
-        int(exitflag), f"exitflag {exitflag}"
-    )
-    xx = np.asarray(x, dtype=float) if found else np.zeros(n)
-    return found, xx, status, int(info.get("iterations", 0))
+    status = _STATUS.get(int(exitflag), f"exitflag {exitflag}")
+    if not found:
+        x = np.zeros(n)
+    if with_duals:
+        return found, x, status, info["iterations"], info["lam"]
+    return found, x, status, info["iterations"]
 
 
 class DaqpBackend(SolverBackend):

@@ -31,6 +31,9 @@ class ProxqpBackend(SolverBackend):
         qp.settings.eps_abs = self.eps_abs
         qp.settings.eps_rel = 0.0
         qp.settings.verbose = False
+        qp.settings.check_duality_gap = True
+        qp.settings.eps_duality_gap_abs = self.eps_abs
+        qp.settings.eps_duality_gap_rel = 0.0
         qp.init(problem.P, problem.q, None, None, G if r else None, np.full(r, -1e20) if r else None,
                 h if r else None, problem.lb, problem.ub)
         qp.solve()

@@ -1,0 +1,73 @@
+"""Compiled per-pair loops shared by the barriers (the per-step hot path).
+
+A numpy operation costs a few µs of overhead here whatever its size, and a barrier
+written op by op spends 100-250 µs on 20 pairs; these loops do the per-pair work in one
+compiled pass each. The formulas stay in the barrier modules' docstrings; the tests
+check every barrier against an independent scalar evaluation of them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@njit(cache=True)
+def pair_basics(
+    p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], means: FloatArray, alpha: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Per pair: ``delta = p - mu_xi``, ``mu_v``, ``c = 2 J^T delta``, ``||delta||`` and
+    ``core = -2 delta^T mu_v + alpha ||delta||^2`` (the nominal row's ``d`` is
+    ``core - alpha d^2``).
+    """
+    P = p.shape[0]
+    nv = J.shape[2]
+    delta = np.empty((P, 3))
+    mu_v = np.empty((P, 3))
+    c = np.empty((P, nv))
+    dist = np.empty(P)
+    core = np.empty(P)
+    for i in range(P):
+        o = obstacle[i]
+        d2 = 0.0
+        dm = 0.0
+        for k in range(3):
+            dk = p[i, k] - means[o, k]
+            delta[i, k] = dk
+            mu_v[i, k] = means[o, 3 + k]
+            d2 += dk * dk
+            dm += dk * means[o, 3 + k]
+        for j in range(nv):
+            c[i, j] = 2.0 * (delta[i, 0] * J[i, 0, j] + delta[i, 1] * J[i, 1, j] + delta[i, 2] * J[i, 2, j])
+        dist[i] = np.sqrt(d2)
+        core[i] = -2.0 * dm + alpha * d2
+    return delta, mu_v, c, dist, core
+
+
+@njit(cache=True)
+def scaled_cones(
+    J: FloatArray, delta: FloatArray, mu_v: FloatArray, coef: FloatArray, alpha: float, extra_row: bool
+) -> tuple[FloatArray, FloatArray]:
+    """Cone parts ``A = coef J``, ``b = coef (alpha delta - mu_v)`` of each pair.
+
+    With ``extra_row`` a fourth row ``[0, coef ||delta||]`` is appended: the velocity
+    block ``z_v = delta`` of the joint-ball bound (note section 4), which does not
+    depend on ``u``.
+    """
+    P = J.shape[0]
+    nv = J.shape[2]
+    m = 4 if extra_row else 3
+    A = np.zeros((P, m, nv))
+    b = np.zeros((P, m))
+    for i in range(P):
+        s = coef[i]
+        for k in range(3):
+            for j in range(nv):
+                A[i, k, j] = s * J[i, k, j]
+            b[i, k] = s * (alpha * delta[i, k] - mu_v[i, k])
+        if extra_row:
+            b[i, 3] = s * np.sqrt(delta[i, 0] ** 2 + delta[i, 1] ** 2 + delta[i, 2] ** 2)
+    return A, b
