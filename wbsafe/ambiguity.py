@@ -211,6 +211,27 @@ def _check_mode(mode: str) -> AmbiguityMode:
 
 
 @njit(cache=True)
+def _sym3_eig_extremes(S: NDArray[np.float64]) -> tuple[float, float]:
+    """Smallest and largest eigenvalue of a symmetric 3x3 matrix (trigonometric closed form)."""
+    p1 = S[0, 1] ** 2 + S[0, 2] ** 2 + S[1, 2] ** 2
+    tr = S[0, 0] + S[1, 1] + S[2, 2]
+    if p1 <= 1e-300:
+        a, b, c = S[0, 0], S[1, 1], S[2, 2]
+        return min(a, min(b, c)), max(a, max(b, c))
+    qm = tr / 3.0
+    p2 = (S[0, 0] - qm) ** 2 + (S[1, 1] - qm) ** 2 + (S[2, 2] - qm) ** 2 + 2.0 * p1
+    p = np.sqrt(p2 / 6.0)
+    B00, B11, B22 = (S[0, 0] - qm) / p, (S[1, 1] - qm) / p, (S[2, 2] - qm) / p
+    B01, B02, B12 = S[0, 1] / p, S[0, 2] / p, S[1, 2] / p
+    detB = B00 * (B11 * B22 - B12 * B12) - B01 * (B01 * B22 - B12 * B02) + B02 * (B01 * B12 - B11 * B02)
+    r = min(max(detB / 2.0, -1.0), 1.0)
+    phi = np.arccos(r) / 3.0
+    e1 = qm + 2.0 * p * np.cos(phi)
+    e3 = qm + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    return e3, e1
+
+
+@njit(cache=True)
 def _surrogate_kernel(covs: NDArray[np.float64], kappa: float, joint: bool) -> NDArray[np.float64]:
     M = covs.shape[0]
     out = np.empty((6, M))
@@ -223,12 +244,12 @@ def _surrogate_kernel(covs: NDArray[np.float64], kappa: float, joint: bool) -> N
             out[0, o], out[1, o], out[2, o], out[3, o], out[4, o], out[5, o] = r, r, hi, hi, lo, lo
         else:
             for blk in range(2):
-                S = np.ascontiguousarray(covs[o, 3 * blk : 3 * blk + 3, 3 * blk : 3 * blk + 3])
-                r = kappa * np.sqrt(max(np.trace(S), 0.0))
-                lam = np.linalg.eigvalsh(S)
+                S = covs[o, 3 * blk : 3 * blk + 3, 3 * blk : 3 * blk + 3]
+                r = kappa * np.sqrt(max(S[0, 0] + S[1, 1] + S[2, 2], 0.0))
+                lmin, lmax = _sym3_eig_extremes(S)
                 out[blk, o] = r
-                out[2 + blk, o] = (np.sqrt(max(lam[-1], 0.0)) + r) ** 2
-                out[4 + blk, o] = max(np.sqrt(max(lam[0], 0.0)) - r, 0.0) ** 2
+                out[2 + blk, o] = (np.sqrt(max(lmax, 0.0)) + r) ** 2
+                out[4 + blk, o] = max(np.sqrt(max(lmin, 0.0)) - r, 0.0) ** 2
     return out
 
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.util
 import sys
 from collections.abc import Callable, Sequence
 
@@ -56,13 +58,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", help="capsule table and distances of a robot at its home pose")
     p.add_argument("robot", nargs="?", default="panda", help="robot name or spec file (default: panda)")
     p.set_defaults(func=_cmd_inspect)
-    for register in _EXTRA_COMMANDS:
+    for module_name in _COMMAND_MODULES:
+        try:
+            found = importlib.util.find_spec(module_name) is not None
+        except ModuleNotFoundError:
+            found = False
+        if not found:  # a sub-command whose module is not part of this build
+            continue
+        module = importlib.import_module(module_name)
+        register: Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None] = module.register
         register(sub)
     return parser
 
 
-#: Later subsystems register their sub-commands here (bench, run, sweep).
-_EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None]] = []
+#: Modules that add sub-commands: each has ``register(subparsers)``.
+_COMMAND_MODULES = ["wbsafe.bench", "wbsafe.experiments.run_cli", "wbsafe.experiments.sweep_cli"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, PairGeometry, make_barrier
@@ -45,12 +46,37 @@ from wbsafe.exceptions import ParameterError, ShapeError
 from wbsafe.geometry import ObstaclePairs, SelfPairs
 from wbsafe.robot import Robot, as_vector
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
+from wbsafe.solvers.cutting_planes import CuttingPlaneBackend
 
 FloatArray = NDArray[np.float64]
 
 #: Default safety parameters. ``alpha`` [1/s], ``eps`` (chance level), ``kappa`` (radius
 #: factor of the Wasserstein ball, eq. 10), margins [m].
 DEFAULTS: dict[str, float] = {"alpha": 10.0, "eps": 0.05, "kappa": 1.2}
+
+
+@njit(cache=True)
+def _box_bounds(vmax: FloatArray, iq: NDArray[np.int64], iv: NDArray[np.int64], lo: FloatArray, hi: FloatArray,
+                q: FloatArray, alpha: float) -> tuple[FloatArray, FloatArray]:
+    """``max(-vmax, alpha (lo - q)) <= u <= min(vmax, alpha (hi - q))``, kept ordered.
+
+    Outside a limit both bounds point back inside (clipped to the speed limit); if the
+    two still cross (contradictory limits), both become their midpoint.
+    """
+    ub = vmax.copy()
+    lb = -vmax
+    for k in range(iq.shape[0]):
+        j = iv[k]
+        ub[j] = min(ub[j], alpha * (hi[k] - q[iq[k]]))
+        lb[j] = max(lb[j], alpha * (lo[k] - q[iq[k]]))
+    for j in range(vmax.shape[0]):
+        ub[j] = min(max(ub[j], -vmax[j]), vmax[j])
+        lb[j] = min(max(lb[j], -vmax[j]), vmax[j])
+        if lb[j] > ub[j]:
+            mid = 0.5 * (lb[j] + ub[j])
+            lb[j] = mid
+            ub[j] = mid
+    return lb, ub
 
 
 class FilterStatus(enum.StrEnum):
@@ -290,6 +316,9 @@ class SafetyFilter:
         self._weights = self._check_weights(weights)
         self._solver_override = solver
         self._relaxed_solver = make_solver("clarabel")
+        # relaxed problems whose optimum sits at many cone apexes (a braking arm) defeat the
+        # SQP; a few rounds decide, then Clarabel takes over
+        self._relaxed_fast = CuttingPlaneBackend(max_iter=8)
         self._qp_relaxed_solver = make_solver("daqp")
         self._solver_cache: dict[str, SolverBackend] = {}
         self._capsule_links = [c.link for c in robot.capsules]
@@ -355,20 +384,8 @@ class SafetyFilter:
     def _bounds(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Box bounds: speed limits merged with the position-limit CBFs
         ``alpha_l (q_lo - q) <= q_dot <= alpha_l (q_hi - q)``."""
-        vmax = self.robot.velocity_limit
-        ub = vmax.copy()
-        lb = -vmax
-        ub[self._lim_iv] = np.minimum(ub[self._lim_iv], self.limit_alpha * (self._lim_hi - q[self._lim_iq]))
-        lb[self._lim_iv] = np.maximum(lb[self._lim_iv], self.limit_alpha * (self._lim_lo - q[self._lim_iq]))
-        # outside the limits both bounds point back inside; keep lb <= ub and |u| <= vmax
-        ub = np.minimum(np.maximum(ub, -vmax), vmax)
-        lb = np.minimum(np.maximum(lb, -vmax), vmax)
-        bad = lb > ub
-        if bad.any():
-            mid = 0.5 * (lb + ub)
-            lb = np.where(bad, mid, lb)
-            ub = np.where(bad, mid, ub)
-        return lb, ub
+        return _box_bounds(self.robot.velocity_limit, self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi, q,
+                           self.limit_alpha)
 
     def _weight_matrix(self, q: FloatArray) -> FloatArray:
         nv = self.robot.nv
@@ -508,15 +525,17 @@ class SafetyFilter:
         # solvers meet bounds to their tolerance; the command must be within them exactly
         return np.asarray(np.clip(x, fp.lb, fp.ub))
 
-    def _solve_relaxed(self, fp: FilterProblem) -> tuple[FloatArray, FloatArray, str, int] | None:
-        """Every obstacle/self constraint gets a slack ``t >= 0`` penalised by ``relax_weight``.
+    def relaxed_problem(self, fp: FilterProblem) -> ConicProblem:
+        """The relaxed problem of ``fp``: every obstacle/self constraint gets a slack ``t >= 0``.
 
-        Slack order: obstacle pairs (as in ``fp.pairs``), then self-collision rows.
+        Decision vector ``[u (nv); t (P + s)]``; cost ``(u - u_nom)^T W (u - u_nom) +
+        relax_weight (||t||^2 + sum t)``; the box bounds on ``u`` stay hard and the slack
+        is bounded only far away, so the problem is always feasible. Slack order: obstacle
+        pairs (as in ``fp.pairs``), then self-collision rows.
         """
         prob = fp.problem
         nv = fp.nv
         cons = fp.obstacle_constraints
-        lin = cons.linear_rows if len(cons) else np.zeros(0, dtype=bool)
         n_obs, n_self = len(cons), len(fp.self_h)
         ns = n_obs + n_self
         n = nv + ns
@@ -525,38 +544,37 @@ class SafetyFilter:
         P[:nv, :nv] = prob.P
         P[nv:, nv:] = 2.0 * rho * np.eye(ns)
         qv = np.concatenate([prob.q, np.full(ns, rho)])
-        big = 1e3 + 10.0 * float(np.max(np.abs(np.concatenate([prob.h, prob.d, [0.0]]))))
+        big = 1e3 + 10.0 * float(np.max(np.abs(np.concatenate([fp.self_h, cons.d, [0.0]]))))
         lb = np.concatenate([prob.lb, np.zeros(ns)])
         ub = np.concatenate([prob.ub, np.full(ns, big)])
-        # linear rows: [G_i, -e_i] x <= h_i ; slack index: self rows then linear obstacle rows
         obs_slack = nv + np.arange(n_obs)
         self_slack = nv + n_obs + np.arange(n_self)
-        rows_G = [np.hstack([fp.self_G, np.zeros((n_self, ns))])]
-        rows_G[0][np.arange(n_self), self_slack] = -1.0
-        rows_h = [fp.self_h]
-        lin_idx = np.nonzero(lin)[0]
-        Gl = np.zeros((len(lin_idx), n))
-        Gl[:, :nv] = -cons.c[lin_idx]
-        Gl[np.arange(len(lin_idx)), obs_slack[lin_idx]] = -1.0
-        rows_G.append(Gl)
-        rows_h.append(cons.d[lin_idx])
-        cone_idx = np.nonzero(~lin)[0]
-        k = len(cone_idx)
-        m = cons.m
-        A = np.zeros((k, m, n))
-        A[:, :, :nv] = cons.A[cone_idx]
-        c = np.zeros((k, n))
-        c[:, :nv] = cons.c[cone_idx]
-        c[np.arange(k), obs_slack[cone_idx]] = 1.0
-        relaxed = ConicProblem(P, qv, lb, ub, np.vstack(rows_G), np.concatenate(rows_h), A,
-                               cons.b[cone_idx] if k else np.zeros((0, m)), c, cons.d[cone_idx])
-        backend = self._relaxed_solver if relaxed.has_cones else self._qp_relaxed_solver
-        try:
-            sol: Solution = backend.solve(relaxed)
-        except Exception:
-            return None
-        if not sol.found or not np.all(np.isfinite(sol.x)):
-            return None
-        u = self._clip(sol.x[:nv], fp)
-        slack = np.maximum(sol.x[nv:], 0.0)
-        return u, slack, sol.solver, sol.iterations
+        G_self = np.hstack([fp.self_G, np.zeros((n_self, ns))])
+        G_self[np.arange(n_self), self_slack] = -1.0
+        if cons.m == 0:  # linear rows: -c u - t <= d
+            G_obs = np.zeros((n_obs, n))
+            G_obs[:, :nv] = -cons.c
+            G_obs[np.arange(n_obs), obs_slack] = -1.0
+            return ConicProblem(P, qv, lb, ub, np.vstack([G_self, G_obs]), np.concatenate([fp.self_h, cons.d]),
+                                np.zeros((0, 0, n)), np.zeros((0, 0)), np.zeros((0, n)), np.zeros(0))
+        # cones: ||A u + b|| <= c u + t + d
+        A = np.zeros((n_obs, cons.m, n))
+        A[:, :, :nv] = cons.A
+        c = np.zeros((n_obs, n))
+        c[:, :nv] = cons.c
+        c[np.arange(n_obs), obs_slack] = 1.0
+        return ConicProblem(P, qv, lb, ub, G_self, fp.self_h, A, cons.b, c, cons.d)
+
+    def _solve_relaxed(self, fp: FilterProblem) -> tuple[FloatArray, FloatArray, str, int] | None:
+        """Solve :meth:`relaxed_problem`: the fast path first, Clarabel if it fails; None if both fail."""
+        relaxed = self.relaxed_problem(fp)
+        backends = (self._relaxed_fast, self._relaxed_solver) if relaxed.has_cones else (self._qp_relaxed_solver,)
+        for backend in backends:
+            try:
+                sol: Solution = backend.solve(relaxed)
+            except Exception:
+                continue
+            if sol.found and np.all(np.isfinite(sol.x)):
+                nv = fp.nv
+                return self._clip(sol.x[:nv], fp), np.maximum(sol.x[nv:], 0.0), sol.solver, sol.iterations
+        return None

@@ -163,32 +163,38 @@ def distance_gradients(
 
 
 @njit(cache=True)
+def _clamp01(v: float) -> float:
+    return 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+
+
+@njit(cache=True)
 def _closest_segment_segment(a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArray) -> tuple[float, float]:
+    """Parameters ``(s, t)`` in [0, 1] of the closest points of two segments (clamped normal equations)."""
     d1 = b1 - a1
     d2 = b2 - a2
     r = a1 - a2
-    a = d1 @ d1
-    e = d2 @ d2
-    f = d2 @ r
+    a = float(d1 @ d1)
+    e = float(d2 @ d2)
+    f = float(d2 @ r)
     if a <= 1e-24 and e <= 1e-24:
         return 0.0, 0.0
     if a <= 1e-24:
-        return 0.0, min(max(f / e, 0.0), 1.0)
-    c = d1 @ r
+        return 0.0, _clamp01(f / e)
+    c = float(d1 @ r)
     if e <= 1e-24:
-        return min(max(-c / a, 0.0), 1.0), 0.0
-    bb = d1 @ d2
+        return _clamp01(-c / a), 0.0
+    bb = float(d1 @ d2)
     denom = a * e - bb * bb
     s = 0.0
     if denom > 1e-12 * a * e:
-        s = min(max((bb * f - c * e) / denom, 0.0), 1.0)
+        s = _clamp01((bb * f - c * e) / denom)
     t = (bb * s + f) / e
     if t < 0.0:
         t = 0.0
-        s = min(max(-c / a, 0.0), 1.0)
+        s = _clamp01(-c / a)
     elif t > 1.0:
         t = 1.0
-        s = min(max((bb - c) / a, 0.0), 1.0)
+        s = _clamp01((bb - c) / a)
     return s, t
 
 

@@ -24,8 +24,13 @@ FloatArray = NDArray[np.float64]
 
 
 @njit(cache=True)
-def cone_values(A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, x: FloatArray) -> FloatArray:
-    """``f_i(x) = ||A_i x + b_i|| - c_i^T x - d_i`` (k,), one compiled loop."""
+def cone_values(
+    A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, x: FloatArray, smooth: float = 0.0
+) -> FloatArray:
+    """``f_i(x) = ||A_i x + b_i|| - c_i^T x - d_i`` (k,), one compiled loop.
+
+    With ``smooth > 0`` the norm is ``sqrt(||A_i x + b_i||^2 + smooth^2)`` (an upper bound).
+    """
     k, m, n = A.shape
     f = np.empty(k)
     for i in range(k):
@@ -38,8 +43,24 @@ def cone_values(A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, x: F
         lin = d[i]
         for j in range(n):
             lin += c[i, j] * x[j]
-        f[i] = np.sqrt(s) - lin
+        f[i] = np.sqrt(s + smooth * smooth) - lin
     return f
+
+
+@njit(cache=True)
+def _max_violation(lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray, A: FloatArray, b: FloatArray,
+                   c: FloatArray, d: FloatArray, x: FloatArray) -> float:
+    worst = -np.inf
+    for j in range(x.shape[0]):
+        worst = max(worst, max(lb[j] - x[j], x[j] - ub[j]))
+    for i in range(G.shape[0]):
+        v = -h[i]
+        for j in range(x.shape[0]):
+            v += G[i, j] * x[j]
+        worst = max(worst, v)
+    if A.shape[0]:
+        worst = max(worst, np.max(cone_values(A, b, c, d, x, 0.0)))
+    return worst if np.isfinite(worst) else 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,12 +110,13 @@ class ConicProblem:
 
     def max_violation(self, x: FloatArray) -> float:
         """Largest violation of any constraint (box, rows, cones); ``<= 0`` when feasible."""
-        worst = max(float((self.lb - x).max(initial=-np.inf)), float((x - self.ub).max(initial=-np.inf)))
-        if self.G.shape[0]:
-            worst = max(worst, float((self.G @ x - self.h).max()))
-        if self.A.shape[0]:
-            worst = max(worst, float(self.cone_residual(x).max()))
-        return worst if np.isfinite(worst) else 0.0
+        A = self.A if self.A.shape[1] else np.zeros((0, 1, self.n))
+        c = self.c if self.A.shape[1] else np.zeros((0, self.n))
+        lin_G = self.G if not (self.A.shape[0] and self.A.shape[1] == 0) else np.vstack([self.G, -self.c])
+        lin_h = self.h if not (self.A.shape[0] and self.A.shape[1] == 0) else np.concatenate([self.h, self.d])
+        b = self.b if self.A.shape[1] else np.zeros((0, 1))
+        d = self.d if self.A.shape[1] else np.zeros(0)
+        return float(_max_violation(self.lb, self.ub, lin_G, lin_h, A, b, c, d, np.ascontiguousarray(x, dtype=float)))
 
     def objective(self, x: FloatArray) -> float:
         """``1/2 x^T P x + q^T x``."""

@@ -14,8 +14,10 @@ cutting planes (Kelley's method) crawl. A backtracking line search on the exact 
 ``cost + mu sum_i max(0, f_i)`` makes it converge from any start. The loop stops when no
 cone is violated by more than ``tol`` and the step is below ``step_tol`` (relative).
 
-Safe by construction: the cones are tightened by ``tol`` (``d_i - tol``) while iterating,
-so at exit every original cone holds exactly. Every cut is implied by its cone, so an
+Safe by construction: the norm is smoothed to ``sqrt(||y||^2 + smooth^2) >= ||y||`` (so
+the apex ``y = 0``, where the optimum of a braking problem often lies, is differentiable)
+and the cones are tightened by ``tol`` (``d_i - tol``) while iterating, so at exit every
+original cone holds exactly, conservative by at most ``smooth + tol``. Every cut is implied by its cone, so an
 infeasible QP proves the SOCP infeasible. When the round limit is reached the solve
 reports failure and the filter solves its relaxed problem with Clarabel.
 
@@ -35,18 +37,21 @@ from wbsafe.solvers.daqp_ import solve_qp_daqp
 
 @njit(cache=True)
 def _linearise(
-    A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, x: FloatArray, lam: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """At ``x``: cone values f (k,), cut rows ``g x <= h`` (k, n), (k,), and the curvature
-    ``sum_i lam_i A_i^T (I - w_i w_i^T) A_i / ||y_i||`` (n, n)."""
+    A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, x: FloatArray, lam: FloatArray,
+    P: FloatArray, q: FloatArray, H: FloatArray, f_qp: FloatArray, G_qp: FloatArray, h_qp: FloatArray, r0: int,
+    mu: float,
+) -> float:
+    """One SQP round's QP data, written in place; returns ``max_i f_i(x)``.
+
+    Cut rows ``r0 + i`` of ``G_qp``/``h_qp``: ``grad f_i^T x' <= grad f_i^T x - f_i(x)``.
+    ``H = P + sum_i lam_i A_i^T (I - w_i w_i^T) A_i / ||y_i||`` and ``f_qp = q - (H - P) x``.
+    """
     k, m, n = A.shape
-    f = np.empty(k)
-    g = np.empty((k, n))
-    h = np.empty(k)
-    H = np.zeros((n, n))
+    H[:, :] = P
     y = np.empty(m)
     w = np.empty(m)
     Aw = np.empty(n)
+    fmax = -np.inf
     for i in range(k):
         s = 0.0
         for r in range(m):
@@ -55,13 +60,11 @@ def _linearise(
                 v += A[i, r, j] * x[j]
             y[r] = v
             s += v * v
-        norm = np.sqrt(s)
-        if norm > 1e-12:
-            for r in range(m):
-                w[r] = y[r] / norm
-        else:  # at the apex any unit vector gives a valid cut
-            w[:] = 0.0
-            w[0] = 1.0
+        # smoothed norm sqrt(||y||^2 + mu^2) >= ||y||: differentiable at the apex, and a
+        # constraint on it implies the cone (conservative by at most mu)
+        norm = np.sqrt(s + mu * mu)
+        for r in range(m):
+            w[r] = y[r] / norm
         lin = d[i]
         gx = 0.0
         for j in range(n):
@@ -70,29 +73,35 @@ def _linearise(
             for r in range(m):
                 acc += w[r] * A[i, r, j]
             Aw[j] = acc
-            g[i, j] = acc - c[i, j]
-            gx += g[i, j] * x[j]
-        f[i] = norm - lin
-        h[i] = gx - f[i]
-        if lam[i] > 0.0 and norm > 1e-9:
+            G_qp[r0 + i, j] = acc - c[i, j]
+            gx += (acc - c[i, j]) * x[j]
+        fi = norm - lin
+        fmax = max(fmax, fi)
+        h_qp[r0 + i] = gx - fi
+        if lam[i] > 0.0:
             s_ = lam[i] / norm
             for p in range(n):
-                for q in range(p, n):
+                for q_ in range(p, n):
                     acc = 0.0
                     for r in range(m):
-                        acc += A[i, r, p] * A[i, r, q]
-                    val = s_ * (acc - Aw[p] * Aw[q])
-                    H[p, q] += val
-                    if q != p:
-                        H[q, p] += val
-    return f, g, h, H
+                        acc += A[i, r, p] * A[i, r, q_]
+                    val = s_ * (acc - Aw[p] * Aw[q_])
+                    H[p, q_] += val
+                    if q_ != p:
+                        H[q_, p] += val
+    for p in range(n):
+        acc = 0.0
+        for q_ in range(n):
+            acc += (H[p, q_] - P[p, q_]) * x[q_]
+        f_qp[p] = q[p] - acc
+    return fmax
 
 
 @njit(cache=True)
 def _merit(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
-           x: FloatArray, mu: float) -> float:
-    f = cone_values(A, b, c, d, x)
-    val = 0.5 * (x @ (P @ x)) + q @ x
+           x: FloatArray, mu: float, smooth: float) -> float:
+    f = cone_values(A, b, c, d, x, smooth)
+    val = 0.5 * float(x @ (P @ x)) + float(q @ x)
     for i in range(f.shape[0]):
         if f[i] > 0.0:
             val += mu * f[i]
@@ -101,13 +110,13 @@ def _merit(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatA
 
 @njit(cache=True)
 def _line_search(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
-                 x: FloatArray, step: FloatArray, lam: FloatArray) -> float:
+                 x: FloatArray, step: FloatArray, lam: FloatArray, smooth: float) -> float:
     """Backtracking on the exact penalty ``cost + mu sum max(0, f_i)``, ``mu > max lambda``."""
     mu = 2.0 * np.max(lam) + 1.0
-    m0 = _merit(P, q, A, b, c, d, x, mu)
+    m0 = _merit(P, q, A, b, c, d, x, mu, smooth)
     t = 1.0
     for _ in range(8):
-        if _merit(P, q, A, b, c, d, x + t * step, mu) <= m0 - 1e-12:
+        if _merit(P, q, A, b, c, d, x + t * step, mu, smooth) <= m0 - 1e-12:
             return t
         t *= 0.5
     return 1.0  # no decrease found (at the optimum to round-off): take the full step
@@ -119,12 +128,15 @@ class CuttingPlaneBackend(SolverBackend):
     name = "cuts"
     supports_cones = True
 
-    def __init__(self, tol: float = 1e-9, step_tol: float = 1e-8, max_iter: int = 30) -> None:
+    def __init__(self, tol: float = 1e-9, step_tol: float = 1e-8, max_iter: int = 30, smooth: float = 1e-7) -> None:
+        self.smooth = smooth
         self.tol = tol
         self.step_tol = step_tol
         self.max_iter = max_iter
 
     def solve(self, problem: ConicProblem) -> Solution:
+        import daqp
+
         t0 = time.perf_counter()
         P, q, lb, ub = problem.P, problem.q, problem.lb, problem.ub
         A, b, c = problem.A, problem.b, problem.c
@@ -141,25 +153,35 @@ class CuttingPlaneBackend(SolverBackend):
         c = np.ascontiguousarray(c)
         d = problem.d - self.tol
         n, r0 = problem.n, G.shape[0]
-        x = np.clip(np.linalg.solve(P, -q), lb, ub)
+        # QP buffers, rewritten every round: rows = linear rows, then one cut per cone
+        H = np.empty((n, n))
+        f_qp = np.empty(n)
+        G_qp = np.empty((r0 + k, n))
+        G_qp[:r0] = G
+        h_qp = np.empty(r0 + k)
+        h_qp[:r0] = h
+        blower = np.concatenate((lb, np.full(r0 + k, -1e30)))
+        bupper = np.concatenate((ub, h_qp))
+        sense = np.zeros(n + r0 + k, dtype=np.intc)
+        diag = np.diag(P)
+        x0 = -q / diag if not np.count_nonzero(P - np.diag(diag)) else np.linalg.solve(P, -q)
+        x = np.clip(x0, lb, ub)
         lam = np.zeros(k)
         step_norm = np.inf
         for it in range(1, self.max_iter + 1):
-            f, g_cut, h_cut, curv = _linearise(A, b, c, d, x, lam)
-            if f.max() <= self.tol and step_norm <= self.step_tol * (1.0 + np.linalg.norm(x)):
+            fmax = _linearise(A, b, c, d, x, lam, P, q, H, f_qp, G_qp, h_qp, r0, self.smooth)
+            if fmax <= self.tol and step_norm <= self.step_tol * (1.0 + np.sqrt(x @ x)):
                 return Solution(True, x, "solved", self.name, it - 1, time.perf_counter() - t0)
-            H = P + curv
-            # Newton model of the Lagrangian in x: 1/2 x'Hx + (q - curv x_k)'x
-            found, x_new, status, _, duals = solve_qp_daqp(
-                H, q - curv @ x, lb, ub, np.vstack((G, g_cut)), np.concatenate((h, h_cut)), with_duals=True
-            )
-            if not found:
-                return Solution(False, np.zeros(n), status, self.name, it, time.perf_counter() - t0)
-            lam = np.maximum(duals[n + r0 :], 0.0)
+            bupper[n:] = h_qp
+            x_new, _, exitflag, info = daqp.solve(H, f_qp, G_qp, bupper, blower, sense)
+            if exitflag < 1:
+                return Solution(False, np.zeros(n), f"QP exitflag {exitflag}", self.name, it,
+                                time.perf_counter() - t0)
+            lam = np.maximum(info["lam"][n + r0 :], 0.0)
             step = x_new - x
-            t = _line_search(P, q, A, b, c, d, x, step, lam)
+            t = _line_search(P, q, A, b, c, d, x, step, lam, self.smooth)
             x = x + t * step
-            step_norm = t * float(np.linalg.norm(step))
-        if np.max(cone_values(A, b, c, d, x)) <= self.tol:
+            step_norm = t * np.sqrt(step @ step)
+        if cone_values(A, b, c, d, x, self.smooth).max() <= self.tol:
             return Solution(True, x, "solved (round limit)", self.name, self.max_iter, time.perf_counter() - t0)
         return Solution(False, np.zeros(n), "round limit", self.name, self.max_iter, time.perf_counter() - t0)

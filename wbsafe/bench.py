@@ -1,0 +1,300 @@
+"""``wbsafe bench``: per-step latency of the safety filter, and mink's collision IK beside it.
+
+For each robot and obstacle count, one scene is recorded once and replayed for every
+method, so every method sees the same inputs: the arm sweeps a smooth joint-space path
+through its workspace; spheres move on bounded random-acceleration paths around the
+links (some pass within a few centimetres); each sphere is tracked by an
+:class:`~wbsafe.estimation.ObstacleTracker` from noisy position measurements, whose
+belief is what the filter sees. The nominal command is the path's velocity plus a pull
+toward the closest obstacle, so constraints are active in a good share of the steps.
+
+Reported per (robot, obstacles, method): median and p99 of the full ``solve`` and of its
+parts (kinematics, geometry, constraint assembly, solve), the share of steps with an
+active constraint, and the statuses. In the same run, on the same robot, configurations
+and true obstacle positions, mink's ``solve_ik`` with its ``CollisionAvoidanceLimit`` is
+timed, and the ratio ``mink median / filter median`` is printed.
+
+Machines are noisy: compare ratios measured in the same run, not absolute numbers
+across machines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import platform
+import resource
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wbsafe.estimation import ObstacleTracker
+from wbsafe.filter import Obstacle, SafetyFilter
+from wbsafe.robot import Robot
+
+FloatArray = NDArray[np.float64]
+
+METHODS = ["nominal", "fixed-margin", "dr-radius", "drcbf", "drcbf-tight"]
+PARTS = ["kinematics", "geometry", "assembly", "solve", "total"]
+
+
+@dataclass(frozen=True)
+class BenchScene:
+    """A recorded scene: the reference path, the true obstacles and the beliefs of every step."""
+
+    robot: Robot
+    q_ref: FloatArray  # (T, nq) joint-space reference path
+    qdot_ref: FloatArray  # (T, nv) its velocity
+    obstacles: list[list[Obstacle]]  # T lists of m obstacles (tracker beliefs)
+    true_centres: FloatArray  # (T, m, 3)
+    radius: float
+    dt: float
+
+
+def record_scene(robot: Robot, n_obstacles: int, steps: int, seed: int = 0, dt: float = 0.004,
+                 sigma: float = 0.01, radius: float = 0.05) -> BenchScene:
+    """Record a benchmark scene (see the module docstring); deterministic in ``seed``.
+
+    The reference is a smooth joint-space sweep around the home configuration; each
+    sphere is anchored 8-30 cm off a random link along that sweep and moves on a damped
+    random-acceleration path around its anchor (speeds up to 0.5 m/s); its tracker sees
+    the position with noise ``sigma`` [m] every step.
+    """
+    import pinocchio as pin
+
+    rng = np.random.default_rng(seed)
+    nv = robot.nv
+    lo = np.maximum(robot.lower, -np.pi)
+    hi = np.minimum(robot.upper, np.pi)
+    span = 0.35 * (hi - lo)
+    centre = np.clip(robot.home, lo + span, hi - span)
+    freq = rng.uniform(0.05, 0.15, size=nv)
+    phase = rng.uniform(0, 2 * np.pi, size=nv)
+    amp = 0.4 * span[:nv]
+    t = np.arange(steps) * dt
+    q_ref = np.array([pin.integrate(robot.model, centre, amp * np.sin(2 * np.pi * freq * ti + phase)) for ti in t])
+    qdot_ref = amp * 2 * np.pi * freq * np.cos(2 * np.pi * freq * t[:, None] + phase)
+    movable = np.nonzero(~robot.capsule_fixed)[0]
+    anchors = np.empty((n_obstacles, 3))
+    for j in range(n_obstacles):
+        st = robot.kinematics(q_ref[rng.integers(steps)])
+        k = int(rng.choice(movable))
+        base = st.a[k] + rng.uniform() * (st.b[k] - st.a[k])
+        d = rng.normal(size=3)
+        anchors[j] = base + d / np.linalg.norm(d) * (robot.capsules[k].radius + radius + rng.uniform(0.08, 0.3))
+    pos = anchors.copy()
+    vel = np.zeros((n_obstacles, 3))
+    trackers = [ObstacleTracker(dt, sigma, accel_std=1.0) for _ in range(n_obstacles)]
+    centres = np.empty((steps, n_obstacles, 3))
+    beliefs: list[list[Obstacle]] = []
+    for i in range(steps):
+        acc = rng.normal(scale=1.0, size=(n_obstacles, 3)) - 2.0 * (pos - anchors) - 1.0 * vel
+        vel = np.clip(vel + acc * dt, -0.5, 0.5)
+        pos = pos + vel * dt
+        centres[i] = pos
+        beliefs.append([Obstacle.from_belief(tr.update(pos[j] + rng.normal(scale=sigma, size=3)), radius)
+                        for j, tr in enumerate(trackers)])
+    return BenchScene(robot, q_ref, qdot_ref, beliefs, centres, radius, dt)
+
+
+def _stats(x: Sequence[float]) -> dict[str, float]:
+    a = np.asarray(x) * 1e6
+    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "mean_us": float(np.mean(a))}
+
+
+def time_filter(scene: BenchScene, method: str, warmup: int = 50) -> dict[str, Any]:
+    """Run ``SafetyFilter.solve`` in closed loop on ``scene`` and time every step.
+
+    The nominal command tracks the reference (``qdot_ref + 2 (q_ref - q)``); the filtered
+    command is integrated (``q += u dt``). ``warmup`` untimed steps run first (JIT, caches).
+    """
+    import pinocchio as pin
+
+    robot = scene.robot
+    f = SafetyFilter(robot, method=method)
+    T = len(scene.q_ref)
+    for i in range(min(warmup, T)):
+        f.solve(scene.q_ref[i], scene.qdot_ref[i], scene.obstacles[i])
+    parts: dict[str, list[float]] = {p: [] for p in PARTS}
+    wall: list[float] = []
+    statuses: dict[str, int] = {}
+    solvers: dict[str, int] = {}
+    active = 0
+    q = scene.q_ref[0].copy()
+    gc_was = gc.isenabled()
+    gc.disable()  # a collection inside one step is noise, not the filter's cost
+    try:
+        for i in range(T):
+            u_nom = scene.qdot_ref[i] + 2.0 * pin.difference(robot.model, q, scene.q_ref[i])
+            t0 = time.perf_counter()
+            res = f.solve(q, u_nom, scene.obstacles[i])
+            wall.append(time.perf_counter() - t0)
+            q = pin.integrate(robot.model, q, res.u * scene.dt)
+            for p in PARTS:
+                parts[p].append(res.timings[p])
+            statuses[str(res.status)] = statuses.get(str(res.status), 0) + 1
+            solvers[res.solver] = solvers.get(res.solver, 0) + 1
+            active += bool(res.active.any())
+            if i % 500 == 499:
+                gc.collect()
+    finally:
+        if gc_was:
+            gc.enable()
+    return {
+        "method": method,
+        "steps": T,
+        "step": _stats(wall),
+        **{p: _stats(v) for p, v in parts.items()},
+        "active_share": active / T,
+        "statuses": statuses,
+        "solvers": solvers,
+    }
+
+
+def time_mink_collision(scene: BenchScene, warmup: int = 50) -> dict[str, Any]:
+    """Time mink's ``solve_ik`` with ``CollisionAvoidanceLimit`` in closed loop on the same scene.
+
+    mink tracks the end-effector position of the reference path and avoids the true
+    spheres (it has no notion of uncertainty); its command is integrated like the filter's.
+    """
+    import pinocchio as pin
+
+    from wbsafe.nominal import MinkCollisionIK
+
+    robot = scene.robot
+    m = scene.true_centres.shape[1]
+    ik = MinkCollisionIK(robot, np.full(m, scene.radius), dt=scene.dt, gain=2.0)
+    T = len(scene.q_ref)
+    ee_ref = [robot.frame_placement(scene.q_ref[i]).translation for i in range(T)]
+    for i in range(min(warmup, T)):
+        ik.set_obstacles(scene.true_centres[i])
+        ik.set_target(ee_ref[i])
+        ik.command(scene.q_ref[i])
+    q = scene.q_ref[0].copy()
+    wall: list[float] = []
+    for i in range(T):
+        t0 = time.perf_counter()
+        ik.set_obstacles(scene.true_centres[i])
+        ik.set_target(ee_ref[i])
+        u = ik.command(q)
+        wall.append(time.perf_counter() - t0)
+        q = pin.integrate(robot.model, q, u * scene.dt)
+    return {"method": "mink solve_ik + CollisionAvoidanceLimit", "steps": T, "step": _stats(wall)}
+
+
+def memory_check(robot: Robot, steps: int, method: str = "drcbf-tight", n_obstacles: int = 7) -> dict[str, Any]:
+    """Run ``steps`` filter steps on a looped scene; RSS and step time at the start and the end."""
+    scene = record_scene(robot, n_obstacles, 2000, seed=1)
+    f = SafetyFilter(robot, method=method)
+    T = len(scene.q_ref)
+    checkpoints = []
+    window: list[float] = []
+    for i in range(steps):
+        j = i % T
+        t0 = time.perf_counter()
+        f.solve(scene.q_ref[j], scene.qdot_ref[j], scene.obstacles[j])
+        window.append(time.perf_counter() - t0)
+        if len(window) == 2000 or i == steps - 1:
+            rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+            checkpoints.append({"step": i + 1, "max_rss_mb": rss_mb, "median_us": float(np.median(window) * 1e6)})
+            window = []
+    return {"robot": robot.name, "method": method, "steps": steps, "checkpoints": checkpoints,
+            "rss_growth_mb": checkpoints[-1]["max_rss_mb"] - checkpoints[0]["max_rss_mb"]}
+
+
+def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[str], steps: int,
+              mink: bool = True, progress: bool = True) -> dict[str, Any]:
+    """The whole benchmark; returns the JSON-able report."""
+    out: dict[str, Any] = {
+        "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                    "python": sys.version.split()[0]},
+        "steps": steps,
+        "results": [],
+    }
+    for name in robots:
+        robot = Robot.load(name)
+        for m in counts:
+            if progress:
+                print(f"[bench] {name}, {m} sphere(s): recording {steps} steps ...", flush=True)
+            scene = record_scene(robot, m, steps)
+            rows = []
+            for method in methods:
+                r = time_filter(scene, method)
+                rows.append(r)
+                if progress:
+                    print(f"[bench]   {method:13s} median {r['step']['median_us']:7.1f} us  "
+                          f"p99 {r['step']['p99_us']:7.1f} us  active {r['active_share']:.0%}", flush=True)
+            entry: dict[str, Any] = {"robot": name, "obstacles": m, "methods": rows}
+            if mink:
+                mk = time_mink_collision(scene)
+                entry["mink"] = mk
+                for r in rows:
+                    r["mink_ratio"] = mk["step"]["median_us"] / r["step"]["median_us"]
+                if progress:
+                    print(f"[bench]   {'mink IK+coll':13s} median {mk['step']['median_us']:7.1f} us  "
+                          f"p99 {mk['step']['p99_us']:7.1f} us", flush=True)
+            out["results"].append(entry)
+    return out
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """A Markdown table of a :func:`run_bench` report."""
+    lines = [
+        "| robot | spheres | method | step median [µs] | p99 [µs] | kin | geom | assembly | solve | active | "
+        "mink median [µs] | mink / filter |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for e in report["results"]:
+        mk = e.get("mink", {}).get("step", {}).get("median_us", float("nan"))
+        for r in e["methods"]:
+            lines.append(
+                f"| {e['robot']} | {e['obstacles']} | {r['method']} | {r['step']['median_us']:.0f} | "
+                f"{r['step']['p99_us']:.0f} | {r['kinematics']['median_us']:.0f} | {r['geometry']['median_us']:.0f} | "
+                f"{r['assembly']['median_us']:.0f} | {r['solve']['median_us']:.0f} | {r['active_share']:.0%} | "
+                f"{mk:.0f} | {r.get('mink_ratio', float('nan')):.2f} |"
+            )
+    return "\n".join(lines)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    robots = [s for s in args.robots.split(",") if s]
+    counts = [int(s) for s in args.obstacles.split(",") if s]
+    methods = [s for s in args.methods.split(",") if s]
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown:
+        print(f"wbsafe bench: unknown method(s) {unknown}; expected some of {METHODS}", file=sys.stderr)
+        return 2
+    report = run_bench(robots, counts, methods, args.steps, mink=not args.no_mink)
+    if args.memory:
+        print(f"[bench] memory: {args.memory} steps of drcbf-tight on {robots[-1]} with 7 spheres ...", flush=True)
+        report["memory"] = memory_check(Robot.load(robots[-1]), args.memory)
+        cps = report["memory"]["checkpoints"]
+        print(f"[bench]   max RSS {cps[0]['max_rss_mb']:.1f} -> {cps[-1]['max_rss_mb']:.1f} MB, "
+              f"median step {cps[0]['median_us']:.0f} -> {cps[-1]['median_us']:.0f} us", flush=True)
+    print(format_table(report))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(report, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``wbsafe bench`` to the CLI."""
+    p = sub.add_parser("bench", help="per-step latency of every method, with mink's collision IK beside it")
+    p.add_argument("--robots", default="panda,ur3", help="comma-separated robot names (default: panda,ur3)")
+    p.add_argument("--obstacles", default="1,4,7", help="comma-separated sphere counts (default: 1,4,7)")
+    p.add_argument("--methods", default=",".join(METHODS), help="comma-separated methods (default: all)")
+    p.add_argument("--steps", type=int, default=2000, help="timed steps per configuration (default: 2000)")
+    p.add_argument("--no-mink", action="store_true", help="skip the mink comparison")
+    p.add_argument("--memory", type=int, default=0, metavar="STEPS",
+                   help="also run STEPS drcbf-tight steps and report RSS and step time at start and end")
+    p.add_argument("--json", default=None, metavar="PATH", help="write the report as JSON")
+    p.set_defaults(func=_cmd_bench)

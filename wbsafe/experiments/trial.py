@@ -1,0 +1,594 @@
+"""One trial: a scenario run from one seed to an outcome (success, collision or stuck).
+
+Per control step ``k`` (time ``t = k dt``), in this order:
+
+1. the true obstacle state (motion models) and the robot configuration ``q``;
+2. ground truth: the distance of every link's true collision geometry (Coal on the URDF's
+   meshes, :meth:`~wbsafe.robot.Robot.true_distances`) to every obstacle, minimum over
+   obstacles per link. Capsules contain the link geometry, so a capsule distance is a lower
+   bound of the true one: an obstacle whose capsule distance to every link exceeds
+   ``exact_distance`` (default 0.25 m) is not sent to Coal and its capsule distances are
+   recorded instead. Collision: any link at ``<= collision_threshold``; success: the end
+   effector within ``success_tolerance`` of the last target (targets are visited in
+   order); stuck: the time limit runs out. The trial stops at the first of them;
+3. the sensor reading (noise, dropouts, outliers, latency, freeze), one tracker update per
+   obstacle, beliefs -> :class:`~wbsafe.filter.Obstacle` (an obstacle that has not been
+   measured yet is unknown to the filter); with an oracle sensor (``noise_std = 0``) the
+   filter gets the true state with zero covariance instead;
+4. the nominal command, :meth:`SafetyFilter.solve` (method ``"none"``: unfiltered);
+5. the CBF condition under the TRUE obstacle state: the capsule pairs within the filter's
+   influence distance of the true centres, ``barrier.G(u, true xi, true v) > 1e-6``
+   [m^2/s] for any of them is a violation at that step;
+6. the simulator applies ``u`` (kinematic or MuJoCo), the obstacles move on.
+
+Randomness: one integer seed; ``SeedSequence(seed)`` spawns one stream for the obstacle
+motions (one child per obstacle) and one for the sensor. The simulators draw nothing, so
+the obstacle and sensor sequences are the same in both modes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from wbsafe.barriers import Barrier, NominalBarrier, PairGeometry
+from wbsafe.estimation import ObstacleTracker, TrackStatus
+from wbsafe.exceptions import ParameterError
+from wbsafe.experiments import metrics
+from wbsafe.filter import FilterStatus, Obstacle, SafetyFilter
+from wbsafe.nominal import NominalController, make_nominal
+from wbsafe.robot import Robot
+from wbsafe.scenario import NOMINAL_NAMES, SIM_MODES, UNFILTERED, Scenario, load_scenario
+from wbsafe.sim.kinematic import Simulator, make_simulator
+from wbsafe.sim.sensors import PositionSensor
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "PinvNominal",
+    "StepRecord",
+    "TrialObserver",
+    "TrialResult",
+    "make_controller",
+    "run_trial",
+]
+
+#: Tolerance on ``G`` under the true state before a step counts as a violation [m^2/s].
+G_TOL = 1e-6
+#: Statuses counted in :attr:`TrialResult.status_counts`.
+STATUS_KEYS = ("passthrough", *[s.value for s in FilterStatus], "unfiltered")
+TRACK_KEYS = (*[s.value for s in TrackStatus], "unknown", "oracle")
+
+
+# ------------------------------------------------------------------------ nominal: pinv
+class PinvNominal(NominalController):
+    """The paper's nominal controller: ``u = pinv(J_ee) gain (target - p_ee)``.
+
+    ``J_ee`` is the (3, nv) world-aligned linear Jacobian of the end-effector frame; the
+    released code used ``gain = 2.5``. Position only (a pose target's orientation is
+    ignored); the base class clips ``u`` to the speed limits, joint by joint.
+    """
+
+    name = "pinv"
+
+    def __init__(self, robot: Robot, *, dt: float = 0.01, gain: float = 2.5) -> None:
+        super().__init__(robot, dt=dt, gain=gain)
+        self._data = robot.model.createData()
+
+    def _command(self, q: FloatArray) -> FloatArray:
+        model, data, fid = self.robot.model, self._data, self.robot.ee_frame_id
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+        p = data.oMf[fid].translation
+        return np.asarray(np.linalg.pinv(J) @ (self.gain * (self._target_position - p)))
+
+
+def make_controller(name: str, robot: Robot, *, dt: float, gain: float) -> NominalController:
+    """The nominal controller ``name`` (``mink``, ``placo`` or ``pinv``)."""
+    if name == "pinv":
+        return PinvNominal(robot, dt=dt, gain=gain)
+    if name not in NOMINAL_NAMES:
+        raise ParameterError(f"unknown nominal controller {name!r}; expected one of {list(NOMINAL_NAMES)}")
+    return make_nominal(name, robot, dt=dt, gain=gain)
+
+
+# ------------------------------------------------------------------------ records
+@dataclass(frozen=True, eq=False)
+class StepRecord:
+    """What happened at one control step, for loggers (:class:`TrialObserver`).
+
+    Attributes:
+        k, t: step index and time [s].
+        q: (nq,) configuration; ee: (3,) end-effector position [m].
+        target: (3,) current target position [m].
+        capsule_a, capsule_b: (K, 3) capsule segment ends [m]; capsule_radius: (K,).
+        obstacle_position, obstacle_velocity: (m, 3) true state.
+        estimate: (m, 3) belief mean positions (NaN: unknown); measurement: (m, 3) (NaN: none).
+        effective_radius: (m,) DR safety-ball radius around each belief mean (NaN: unknown).
+        link_distance: (L,) per-link minimum true distance [m].
+        u: (nv,) applied command (NaN on the final step, which applies none).
+        status: filter status or ``passthrough`` / ``unfiltered`` / ``""`` (final step).
+    """
+
+    k: int
+    t: float
+    q: FloatArray
+    ee: FloatArray
+    target: FloatArray
+    capsule_a: FloatArray
+    capsule_b: FloatArray
+    capsule_radius: FloatArray
+    obstacle_position: FloatArray
+    obstacle_velocity: FloatArray
+    estimate: FloatArray
+    measurement: FloatArray
+    effective_radius: FloatArray
+    link_distance: FloatArray
+    u: FloatArray
+    status: str
+
+
+class TrialObserver(Protocol):
+    """Receives a trial step by step (e.g. :class:`wbsafe.viz.RerunLogger`)."""
+
+    def begin(self, scenario: Scenario, robot: Robot) -> None:
+        """Called once before the first step."""
+
+    def log_step(self, record: StepRecord) -> None:
+        """Called once per recorded step, in order."""
+
+    def end(self, result: TrialResult) -> None:
+        """Called once with the result."""
+
+
+@dataclass(frozen=True, eq=False)
+class TrialResult:
+    """The outcome and the time series of one trial.
+
+    Time series have one entry per recorded step (``T = n_steps + 1``: every control step
+    and the final state, which applies no control; its control entries are NaN/False).
+
+    Attributes:
+        outcome: ``"success"``, ``"collision"`` or ``"stuck"``.
+        n_steps: control steps applied; duration: ``n_steps dt`` [s].
+        time_to_goal: time of success [s] (NaN otherwise).
+        min_distance: smallest true link-obstacle distance over the trial [m] (inf without
+            obstacles); min_distance_link: its link.
+        times: (T,) [s]; link_distance: (T, L) per-link minimum over obstacles [m];
+            ee_path: (T, 3) [m]; path_length: [m].
+        status_counts: filter statuses over the control steps (``passthrough`` counts the
+            solved steps where ``u_nom`` was already safe, not also ``solved``).
+        cbf_violation: (T,) CBF condition violated under the true obstacle state (module
+            docstring); cbf_violation_fraction: over the control steps.
+        true_G_max: (T,) largest ``G`` under the true state over the pairs considered (NaN: none).
+        filter_time: (T,) seconds in ``SafetyFilter.solve`` (NaN: unfiltered or final step).
+        effective_radius: (T,) mean DR safety-ball radius over the known obstacles [m].
+        obstacle_position: (T, m, 3) true centres; estimate: (T, m, 3) belief means (NaN:
+            unknown); measurement: (T, m, 3) sensor deliveries (NaN: none).
+        track_counts: tracker statuses over obstacle-steps; sensor_counts: ticks, dropped,
+            outliers, frozen ticks.
+        seeds: the seed and how the streams were spawned.
+        params: the filter parameters in force.
+        timings: medians [s] of the per-step parts (``filter``, ``nominal``, ``distances``,
+            ``step``); wall_time: the whole trial [s].
+    """
+
+    scenario: str
+    method: str
+    sigma: float
+    oracle: bool
+    seed: int
+    mode: str
+    nominal: str
+    outcome: str
+    n_steps: int
+    dt: float
+    time_to_goal: float
+    targets_reached: int
+    n_targets: int
+    collision_threshold: float
+    min_distance: float
+    min_distance_link: str
+    link_names: tuple[str, ...]
+    times: FloatArray
+    link_distance: FloatArray
+    ee_path: FloatArray
+    path_length: float
+    status_counts: dict[str, int]
+    cbf_violation: NDArray[np.bool_]
+    true_G_max: FloatArray
+    filter_time: FloatArray
+    effective_radius: FloatArray
+    obstacle_position: FloatArray
+    estimate: FloatArray
+    measurement: FloatArray
+    track_counts: dict[str, int]
+    sensor_counts: dict[str, int]
+    seeds: dict[str, Any]
+    params: dict[str, Any]
+    timings: dict[str, float]
+    wall_time: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        """Simulated time [s]."""
+        return self.n_steps * self.dt
+
+    @property
+    def cbf_violation_fraction(self) -> float:
+        """Fraction of control steps whose command violated the CBF condition under the true state."""
+        return float(np.mean(self.cbf_violation[: self.n_steps])) if self.n_steps else 0.0
+
+    @property
+    def median_filter_time(self) -> float:
+        """Median seconds of one ``SafetyFilter.solve`` (NaN: unfiltered)."""
+        return metrics.percentile(self.filter_time, 50)
+
+    def to_row(self) -> dict[str, Any]:
+        """A flat dict of scalars (str, int, float, bool), one JSON / CSV row of a sweep."""
+        row: dict[str, Any] = {
+            "scenario": self.scenario,
+            "method": self.method,
+            "sigma": self.sigma,
+            "oracle": self.oracle,
+            "seed": self.seed,
+            "mode": self.mode,
+            "nominal": self.nominal,
+            "outcome": self.outcome,
+            "success": self.outcome == "success",
+            "collision": self.outcome == "collision",
+            "stuck": self.outcome == "stuck",
+            "n_steps": self.n_steps,
+            "duration": self.duration,
+            "time_to_goal": self.time_to_goal,
+            "targets_reached": self.targets_reached,
+            "min_distance": self.min_distance,
+            "min_distance_link": self.min_distance_link,
+            "path_length": self.path_length,
+            "cbf_violation_fraction": self.cbf_violation_fraction,
+            "median_filter_time": self.median_filter_time,
+            "p95_filter_time": metrics.percentile(self.filter_time, 95),
+            "mean_effective_radius": float(np.nanmean(self.effective_radius))
+            if np.isfinite(self.effective_radius).any()
+            else math.nan,
+            "wall_time": self.wall_time,
+        }
+        row.update({f"status_{k}": v for k, v in self.status_counts.items()})
+        row.update({f"track_{k}": v for k, v in self.track_counts.items()})
+        row.update({f"sensor_{k}": v for k, v in self.sensor_counts.items()})
+        row.update({f"param_{k}": v for k, v in self.params.items() if isinstance(v, str | int | float | bool)})
+        row.update({f"time_{k}": v for k, v in self.timings.items()})
+        row.update({k: v for k, v in self.extra.items() if isinstance(v, str | int | float | bool)})
+        return row
+
+    def to_dict(self, series: bool = False) -> dict[str, Any]:
+        """:meth:`to_row`, plus (``series=True``) the time series as lists, JSON-ready."""
+        out: dict[str, Any] = {"row": self.to_row(), "seeds": self.seeds}
+        if series:
+            out["link_names"] = list(self.link_names)
+            out["series"] = {
+                "times": self.times.tolist(),
+                "link_distance": _json_array(self.link_distance),
+                "ee_path": _json_array(self.ee_path),
+                "effective_radius": _json_array(self.effective_radius),
+                "cbf_violation": self.cbf_violation.tolist(),
+                "filter_time": _json_array(self.filter_time),
+            }
+        return out
+
+    def to_json(self, series: bool = False) -> str:
+        """:meth:`to_dict` as JSON text (NaN and inf as null)."""
+        return json.dumps(_nan_to_none(self.to_dict(series)), indent=1)
+
+
+def _json_array(a: FloatArray) -> Any:
+    return np.where(np.isfinite(a), a, np.nan).tolist()
+
+
+def _nan_to_none(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _nan_to_none(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_nan_to_none(v) for v in x]
+    return x
+
+
+# ------------------------------------------------------------------------ the trial
+def _streams(seed: int, m: int) -> tuple[list[np.random.Generator], np.random.Generator, dict[str, Any]]:
+    ss = np.random.SeedSequence(int(seed))
+    motion_ss, sensor_ss = ss.spawn(2)
+    motion = [np.random.default_rng(s) for s in motion_ss.spawn(m)]
+    seeds = {"seed": int(seed), "entropy": ss.entropy, "streams": "SeedSequence(seed).spawn(2): motion (one child per "
+             "obstacle), sensor"}
+    return motion, np.random.default_rng(sensor_ss), seeds
+
+
+def _method_barrier(method: str, sf: SafetyFilter | None, alpha: float) -> Barrier:
+    return sf.barrier if sf is not None else NominalBarrier(alpha=alpha)
+
+
+def run_trial(
+    scenario: Scenario | str,
+    method: str | None = None,
+    sigma: float | None = None,
+    seed: int = 0,
+    mode: str | None = None,
+    params: Mapping[str, Any] | None = None,
+    log: TrialObserver | None = None,
+    *,
+    nominal: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    exact_distance: float = 0.25,
+) -> TrialResult:
+    """Run one trial of ``scenario`` (see the module docstring for the step).
+
+    Args:
+        scenario: a :class:`Scenario` or a scenario name / path.
+        method: filter method (default: the scenario's); ``"none"``: unfiltered.
+        sigma: sensor noise std [m] (default: the scenario's); ``0``: oracle.
+        seed: the one integer every random stream comes from.
+        mode: ``"kinematic"`` or ``"mujoco"`` (default: the scenario's).
+        params: further :class:`SafetyFilter` keyword arguments, over the scenario's
+            (``alpha``, ``eps``, ``kappa``, ``margin``, ``influence_distance``, ...).
+        log: an observer that receives every step (e.g. :class:`wbsafe.viz.RerunLogger`).
+        nominal: nominal controller (default: the scenario's).
+        progress: called as ``progress(k, n_steps)`` after every control step.
+        exact_distance: obstacles farther than this from every capsule [m] get capsule
+            distances (a lower bound) instead of a Coal mesh query.
+
+    Returns:
+        :class:`TrialResult`.
+    """
+    t_wall = time.perf_counter()
+    sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
+    method = sc.filter.method if method is None else method
+    mode = sc.simulation.mode if mode is None else mode
+    if mode not in SIM_MODES:
+        raise ParameterError(f"unknown simulation mode {mode!r}; expected one of {list(SIM_MODES)}")
+    nominal_name = sc.nominal.controller if nominal is None else nominal
+    sensor_spec = sc.sensor if sigma is None else replace(sc.sensor, noise_std=float(sigma))
+    if not (math.isfinite(sensor_spec.noise_std) and sensor_spec.noise_std >= 0):
+        raise ParameterError(f"sigma must be a non-negative length [m], got {sigma!r}")
+    oracle = sensor_spec.is_oracle
+
+    robot = sc.load_robot()
+    dt = sc.dt
+    m = len(sc.obstacles)
+    radii = sc.obstacle_radii
+    fkw = {**sc.filter.kwargs(), **dict(params or {})}
+    sf: SafetyFilter | None = None
+    if method != UNFILTERED:
+        sf = SafetyFilter(robot, method=method, **fkw)
+        influence = sf.influence_distance
+    else:
+        influence = float(fkw.get("influence_distance", 0.3))
+    barrier = _method_barrier(method, sf, float(fkw.get("alpha", 10.0)))
+    ctrl = make_controller(nominal_name, robot, dt=dt, gain=sc.nominal.gain)
+    targets = [t.as_target() for t in sc.targets]
+    target_pos = [np.array(t.position, dtype=float) for t in sc.targets]
+    ctrl.set_target(targets[0])
+
+    sim: Simulator = make_simulator(
+        mode, robot, dt, radii, **({"timestep": sc.simulation.timestep, "kv": sc.simulation.kv} if mode == "mujoco"
+                                   else {})
+    )
+    q0 = sc.start_configuration(robot)
+    sim.reset(q0)
+
+    motion_rngs, sensor_rng, seeds = _streams(seed, m)
+    motions = [o.make_motion() for o in sc.obstacles]
+    for mo, rg in zip(motions, motion_rngs, strict=True):
+        mo.reset(rg)
+    sensor = None
+    trackers: list[ObstacleTracker] = []
+    if m and not oracle:
+        s = sensor_spec
+        sensor = PositionSensor(m, dt, s.rate, s.noise_std, dropout_prob=s.dropout_prob, outlier_prob=s.outlier_prob,
+                                outlier_magnitude=s.outlier_magnitude, latency=s.latency, freeze_after=s.freeze_after,
+                                freeze_duration=s.freeze_duration)
+        tr = sc.tracker
+        Q = tr.Q_matrix()
+        trackers = [
+            ObstacleTracker(dt, s.noise_std, accel_std=None if Q is not None else tr.accel_std, Q=Q,
+                            init_vel_std=tr.init_vel_std, gate_prob=tr.gate_prob)
+            for _ in range(m)
+        ]
+
+    n_max = sc.n_steps
+    T_cap = n_max + 1
+    L = len(robot.capsules)
+    link_names = tuple(c.link for c in robot.capsules)
+    fixed = robot.capsule_fixed
+    link_d = np.full((T_cap, L), np.inf)
+    ee_path = np.zeros((T_cap, 3))
+    viol = np.zeros(T_cap, dtype=bool)
+    gmax = np.full(T_cap, np.nan)
+    ftime = np.full(T_cap, np.nan)
+    eff = np.full(T_cap, np.nan)
+    obs_pos = np.zeros((T_cap, m, 3))
+    est = np.full((T_cap, m, 3), np.nan)
+    meas = np.full((T_cap, m, 3), np.nan)
+    statuses: list[str] = []
+    track_labels: list[str] = []
+    sensor_counts = {"ticks": 0, "dropped": 0, "outliers": 0, "frozen_ticks": 0}
+    t_nom, t_dist, t_step = [], [], []
+
+    if log is not None:
+        log.begin(sc, robot)
+    tgt_i = 0
+    outcome = "stuck"
+    time_to_goal = math.nan
+    k = 0
+    for k in range(n_max + 1):
+        ts = time.perf_counter()
+        t = k * dt
+        P = np.array([mo.position for mo in motions]).reshape(m, 3)
+        V = np.array([mo.velocity for mo in motions]).reshape(m, 3)
+        obs_pos[k] = P
+        sim.set_obstacles(P)
+        q = sim.get_q()
+        kin = robot.kinematics(q)
+        ee = kin.ee_placement().translation
+        ee_path[k] = ee
+
+        # ---- ground truth distances (capsules as a lower bound far away)
+        td = time.perf_counter()
+        if m:
+            cp = kin.obstacle_pairs(P, radii)
+            D = np.full((L, m), np.inf)
+            D[cp.capsule, cp.obstacle] = cp.distance
+            near = np.nonzero(D.min(axis=0) < exact_distance)[0]
+            if len(near):
+                D[:, near] = robot.true_distances(q, P[near], radii[near])
+            link_d[k] = D.min(axis=1)
+        t_dist.append(time.perf_counter() - td)
+
+        # ---- outcome checks at this state
+        if m and float(np.min(link_d[k])) <= sc.collision_threshold:
+            outcome = "collision"
+        elif float(np.linalg.norm(ee - target_pos[tgt_i])) <= sc.success_tolerance:
+            tgt_i += 1
+            if tgt_i == len(targets):
+                outcome, time_to_goal = "success", t
+            else:
+                ctrl.set_target(targets[tgt_i])
+        done = outcome != "stuck" or k == n_max
+
+        u = np.full(robot.nv, np.nan)
+        status = ""
+        radius_k = np.full(m, np.nan)
+        if not done:
+            # ---- sensing and estimation
+            obstacles: list[Obstacle] = []
+            idx: list[int] = []
+            if oracle:
+                for j in range(m):
+                    obstacles.append(Obstacle.known(P[j], radii[j], V[j]))
+                    idx.append(j)
+                track_labels += ["oracle"] * m
+            elif m:
+                assert sensor is not None
+                rd = sensor.measure(k, P, sensor_rng)
+                meas[k] = rd.y
+                if rd.tick:
+                    sensor_counts["ticks"] += 1
+                    sensor_counts["dropped"] += int(rd.dropped.sum())
+                    sensor_counts["outliers"] += int(rd.outlier.sum())
+                    sensor_counts["frozen_ticks"] += int(rd.frozen)
+                for j, trk in enumerate(trackers):
+                    y = rd.y[j]
+                    has = bool(np.all(np.isfinite(y)))
+                    if not trk.initialised and not has:
+                        track_labels.append("unknown")
+                        continue
+                    b = trk.update(y if has else None)
+                    track_labels.append(str(trk.last_status))
+                    obstacles.append(Obstacle.from_belief(b, radii[j]))
+                    idx.append(j)
+            for ob, j in zip(obstacles, idx, strict=True):
+                est[k, j] = ob.position
+                radius_k[j] = barrier.effective_radius(radii[j], ob.belief)
+            if idx:
+                eff[k] = float(np.mean(radius_k[idx]))
+
+            # ---- control
+            tn = time.perf_counter()
+            u_nom = ctrl.command(q)
+            t_nom.append(time.perf_counter() - tn)
+            if sf is not None:
+                res = sf.solve(q, u_nom, obstacles)
+                u = res.u
+                status = "passthrough" if res.solver == "passthrough" else str(res.status)
+                ftime[k] = res.timings["total"]
+            else:
+                u, status = u_nom, "unfiltered"
+            statuses.append(status)
+
+            # ---- the CBF condition under the true obstacle state
+            if m:
+                sel = (cp.distance <= influence) & ~fixed[cp.capsule]
+                if sel.any():
+                    geom = PairGeometry.trusted(cp.p[sel], cp.J[sel], cp.d_s[sel], cp.obstacle[sel])
+                    G = barrier.G(u, geom, P[cp.obstacle[sel]], V[cp.obstacle[sel]])
+                    gmax[k] = float(np.max(G))
+                    viol[k] = gmax[k] > G_TOL
+
+        if log is not None:
+            log.log_step(
+                StepRecord(k=k, t=t, q=q, ee=ee, target=target_pos[min(tgt_i, len(targets) - 1)], capsule_a=kin.a,
+                           capsule_b=kin.b, capsule_radius=robot.capsule_radius, obstacle_position=P,
+                           obstacle_velocity=V, estimate=est[k], measurement=meas[k], effective_radius=radius_k,
+                           link_distance=link_d[k], u=u, status=status)
+            )
+        if done:
+            break
+        sim.step(u)
+        for mo, rg in zip(motions, motion_rngs, strict=True):
+            mo.step(dt, rg)
+        t_step.append(time.perf_counter() - ts)
+        if progress is not None:
+            progress(k + 1, n_max)
+
+    T = k + 1
+    link_d = link_d[:T]
+    if m:
+        per_link_min = link_d.min(axis=0)
+        li = int(np.argmin(per_link_min))
+        min_d, min_link = float(per_link_min[li]), link_names[li]
+    else:
+        min_d, min_link = math.inf, ""
+    result = TrialResult(
+        scenario=sc.name,
+        method=method,
+        sigma=float(sensor_spec.noise_std),
+        oracle=oracle,
+        seed=int(seed),
+        mode=mode,
+        nominal=nominal_name,
+        outcome=outcome,
+        n_steps=k,
+        dt=dt,
+        time_to_goal=time_to_goal,
+        targets_reached=tgt_i,
+        n_targets=len(targets),
+        collision_threshold=sc.collision_threshold,
+        min_distance=min_d,
+        min_distance_link=min_link,
+        link_names=link_names,
+        times=dt * np.arange(T),
+        link_distance=link_d,
+        ee_path=ee_path[:T],
+        path_length=metrics.path_length(ee_path[:T]),
+        status_counts=metrics.count(statuses, STATUS_KEYS),
+        cbf_violation=viol[:T],
+        true_G_max=gmax[:T],
+        filter_time=ftime[:T],
+        effective_radius=eff[:T],
+        obstacle_position=obs_pos[:T],
+        estimate=est[:T],
+        measurement=meas[:T],
+        track_counts=metrics.count(track_labels, TRACK_KEYS),
+        sensor_counts=sensor_counts,
+        seeds=seeds,
+        params=sf.params if sf is not None else {"method": UNFILTERED, "influence_distance": influence},
+        timings={
+            "filter": metrics.percentile(ftime, 50),
+            "nominal": metrics.percentile(t_nom, 50),
+            "distances": metrics.percentile(t_dist, 50),
+            "step": metrics.percentile(t_step, 50),
+        },
+        wall_time=time.perf_counter() - t_wall,
+    )
+    if log is not None:
+        log.end(result)
+    return result

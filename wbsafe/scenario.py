@@ -1,0 +1,770 @@
+"""Scenarios: one TOML file per experiment setup, read into validated frozen dataclasses.
+
+A scenario names the robot (a spec in ``wbsafe/robots/``), its start configuration, the
+task (one target or a sequence), the obstacles and their motion, the sensor, the rates,
+the time limit and the success / collision rules, and the parameters of the safety
+filter, the nominal controller and the tracker. The shipped ones live in
+``wbsafe/scenarios/``; :func:`load_scenario` takes a name or a path. Every key is
+validated once, here; an error (:class:`~wbsafe.exceptions.ConfigError`) names the file,
+the key and the problem, e.g. ``panda-crossing.toml: key 'obstacles[0].radius': expected
+a positive length [m], got -0.1``.
+
+The layout (defaults in brackets)::
+
+    name = "panda-crossing"            # required
+    description = "..."
+    robot = "panda"                    # required: a shipped robot or a spec path
+    start = "home"                     # or nq joint values ["home"]
+    velocity_limit = 1.5               # overrides the spec's speed limits: a number or nv
+    control_rate = 100.0               # [Hz] [100]
+    time_limit = 4.0                   # [s] [10]; running out is the outcome "stuck"
+    success_tolerance = 0.02           # [m] [0.02]: end effector this close to the last target
+    collision_threshold = 0.0          # [m] [0]: any link this close (true meshes) = collision
+
+    [task]                             # required: `target` or `targets`
+    target = [0.4, 0.3, 0.4]           # a position [m, world]
+    # targets = [[...], {position = [...], rpy = [r, p, y]}]   visited in order
+
+    [[obstacles]]                      # any number; radius [m] and a motion model
+    radius = 0.05
+    motion = "constant-velocity"       # see wbsafe.sim.motion for each model's keys
+    through = [...]                    # ...its parameters, in the same table
+
+    [sensor]   rate [50 Hz], noise_std [0.05 m], dropout_prob [0], outlier_prob [0],
+               outlier_magnitude [5 sigmas], latency [0 periods], freeze_after [never],
+               freeze_duration [for ever], oracle [false]
+    [filter]   method ["drcbf-tight"], alpha, eps, kappa, margin, influence_distance, solver
+    [nominal]  controller ["mink" | "placo" | "pinv"], gain [3.0 1/s]
+    [tracker]  accel_std | process_std (Q = std^2 I6) | Q (6x6) [accel_std 1.0],
+               init_vel_std [1.0 m/s], gate_prob [none]
+    [simulation] mode ["kinematic" | "mujoco"], timestep [0.002 s], kv [200]
+
+``noise_std = 0`` or ``oracle = true`` gives the filter the true obstacle state with zero
+covariance at every control step (no sensor, no tracker): the "sigma = 0" baseline.
+
+Reachability: every target is checked twice when the scenario is loaded. (1) Reach bound:
+for a serial chain the end effector is at most ``R = sum_i |o_{i+1} - o_i| + |p_ee - o_n|``
+from the first joint origin ``o_1`` (``o_i`` the joint origins along the chain to the
+end-effector frame, each segment fixed in one link; prismatic joints add their travel);
+a target farther than ``R + success_tolerance`` is rejected. (2) Position IK (damped
+least squares within the joint limits, from the start configuration, home and 8 seeded
+random configurations) must bring the end effector within ``success_tolerance``.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import math
+import os
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from wbsafe.exceptions import ConfigError, MissingExtraError, ParameterError, RobotLoadError
+from wbsafe.robot import Robot
+from wbsafe.robot_spec import _err, _floats, read_robot_spec
+from wbsafe.sim.motion import MotionModel, MotionParamError, check_motion_params, make_motion
+
+#: Folder of the scenarios shipped with wbsafe.
+SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
+
+#: Method names besides the barriers: ``none`` applies the nominal command unfiltered.
+UNFILTERED = "none"
+NOMINAL_NAMES = ("mink", "placo", "pinv")
+SIM_MODES = ("kinematic", "mujoco")
+
+__all__ = [
+    "SCENARIOS_DIR",
+    "FilterSpec",
+    "NominalSpec",
+    "ObstacleSpec",
+    "Scenario",
+    "SensorSpec",
+    "SimulationSpec",
+    "Target",
+    "TrackerSpec",
+    "available_scenarios",
+    "load_scenario",
+    "parse_override",
+    "parse_scenario",
+]
+
+
+# ------------------------------------------------------------------------ dataclasses
+@dataclass(frozen=True)
+class Target:
+    """One end-effector target: a position [m, world] and, optionally, an orientation.
+
+    Attributes:
+        position: (x, y, z) [m].
+        rpy: roll, pitch, yaw [rad] (None: position-only task).
+    """
+
+    position: tuple[float, float, float]
+    rpy: tuple[float, float, float] | None = None
+
+    def as_target(self) -> Any:
+        """The target for :meth:`wbsafe.nominal.NominalController.set_target`."""
+        p = np.array(self.position, dtype=float)
+        if self.rpy is None:
+            return p
+        return pin.SE3(pin.rpy.rpyToMatrix(*self.rpy), p)
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """An obstacle sphere: radius [m] and a motion model (kind and validated parameters)."""
+
+    radius: float
+    motion: str
+    params: Mapping[str, Any]
+
+    def make_motion(self) -> MotionModel:
+        """A fresh motion model (call :meth:`~wbsafe.sim.motion.MotionModel.reset` before use)."""
+        return make_motion(self.motion, **dict(self.params))
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """The sensor (see :class:`wbsafe.sim.sensors.PositionSensor`); ``oracle``: true state."""
+
+    rate: float = 50.0
+    noise_std: float = 0.05
+    dropout_prob: float = 0.0
+    outlier_prob: float = 0.0
+    outlier_magnitude: float = 5.0
+    latency: int = 0
+    freeze_after: float | None = None
+    freeze_duration: float = math.inf
+    oracle: bool = False
+
+    @property
+    def is_oracle(self) -> bool:
+        """True when the filter gets the true state (``oracle`` or ``noise_std == 0``)."""
+        return self.oracle or self.noise_std == 0.0
+
+
+@dataclass(frozen=True)
+class FilterSpec:
+    """Safety filter parameters; None leaves :class:`~wbsafe.filter.SafetyFilter`'s default."""
+
+    method: str = "drcbf-tight"
+    alpha: float | None = None
+    eps: float | None = None
+    kappa: float | None = None
+    margin: float | None = None
+    influence_distance: float | None = None
+    solver: str | None = None
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :class:`~wbsafe.filter.SafetyFilter` (besides ``method``)."""
+        keys = ("alpha", "eps", "kappa", "margin", "influence_distance", "solver")
+        return {k: getattr(self, k) for k in keys if getattr(self, k) is not None}
+
+
+@dataclass(frozen=True)
+class NominalSpec:
+    """Nominal controller: ``mink``, ``placo`` or ``pinv`` (the paper's), gain [1/s]."""
+
+    controller: str = "mink"
+    gain: float = 3.0
+
+
+@dataclass(frozen=True)
+class TrackerSpec:
+    """Kalman tracker parameters (see :class:`wbsafe.estimation.ObstacleTracker`).
+
+    At most one of ``accel_std`` [m/s^2], ``process_std`` (``Q = process_std^2 I6``, the
+    paper's 0.015) and ``Q`` (6x6); none: ``accel_std = 1``.
+    """
+
+    accel_std: float | None = None
+    process_std: float | None = None
+    Q: tuple[tuple[float, ...], ...] | None = None
+    init_vel_std: float = 1.0
+    gate_prob: float | None = None
+
+    def Q_matrix(self) -> np.ndarray | None:
+        """The explicit Q (6, 6) if one was given (``Q`` or ``process_std``), else None."""
+        if self.Q is not None:
+            return np.array(self.Q, dtype=float)
+        if self.process_std is not None:
+            return self.process_std**2 * np.eye(6)
+        return None
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """How the robot moves: ``kinematic`` (integrate u) or ``mujoco`` (velocity servos)."""
+
+    mode: str = "kinematic"
+    timestep: float = 0.002
+    kv: float = 200.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario (see the module docstring for the keys).
+
+    ``raw`` keeps the parsed TOML, so :meth:`with_overrides` can change keys and validate
+    again; ``source`` is the file it came from.
+    """
+
+    name: str
+    robot: str
+    targets: tuple[Target, ...]
+    obstacles: tuple[ObstacleSpec, ...]
+    description: str = ""
+    start: tuple[float, ...] | None = None
+    velocity_limit: tuple[float, ...] | None = None
+    control_rate: float = 100.0
+    time_limit: float = 10.0
+    success_tolerance: float = 0.02
+    collision_threshold: float = 0.0
+    sensor: SensorSpec = field(default_factory=SensorSpec)
+    filter: FilterSpec = field(default_factory=FilterSpec)
+    nominal: NominalSpec = field(default_factory=NominalSpec)
+    tracker: TrackerSpec = field(default_factory=TrackerSpec)
+    simulation: SimulationSpec = field(default_factory=SimulationSpec)
+    source: Path | None = None
+    raw: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.control_rate
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control steps in the time limit."""
+        return max(1, math.ceil(self.time_limit * self.control_rate - 1e-9))
+
+    @property
+    def obstacle_radii(self) -> np.ndarray:
+        """(m,) obstacle radii [m]."""
+        return np.array([o.radius for o in self.obstacles], dtype=float)
+
+    def load_robot(self) -> Robot:
+        """The robot, with this scenario's speed limits if it sets ``velocity_limit`` (cached)."""
+        return _robot(self.robot, self.velocity_limit)
+
+    def start_configuration(self, robot: Robot | None = None) -> np.ndarray:
+        """(nq,) start configuration (``robot.home`` unless ``start`` is given)."""
+        r = self.load_robot() if robot is None else robot
+        return np.array(r.home if self.start is None else self.start, dtype=float)
+
+    def with_overrides(self, overrides: Mapping[str, Any], *, check_reach: bool = True) -> Scenario:
+        """A copy with dotted keys set (``{"sensor.noise_std": 0.0, "obstacles.0.speed": 0.4}``),
+        validated again. Raises ConfigError like a file would."""
+        data = copy.deepcopy(dict(self.raw))
+        for key, value in overrides.items():
+            _set_dotted(data, key, value, self.source)
+        origin = f"{self.source if self.source is not None else self.name} (with overrides)"
+        return parse_scenario(data, origin, check_reach=check_reach, source=self.source)
+
+
+# ------------------------------------------------------------------------ helpers
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _number(
+    file: Path | str,
+    key: str,
+    value: Any,
+    *,
+    low: float = -math.inf,
+    high: float = math.inf,
+    low_open: bool = False,
+    high_open: bool = False,
+    unit: str = "",
+    allow_inf: bool = False,
+) -> float:
+    """A float within the interval, or ConfigError naming ``key``."""
+    u = f" [{unit}]" if unit else ""
+    if not _is_number(value):
+        raise _err(file, key, f"expected a number{u}, got {value!r}")
+    v = float(value)
+    if math.isnan(v) or (math.isinf(v) and not allow_inf):
+        raise _err(file, key, f"expected a finite number{u}, got {value!r}")
+    ok = (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+    if not ok:
+        lo = "(" if low_open else "["
+        hi = ")" if high_open else "]"
+        hi_s = "inf" if math.isinf(high) else f"{high:g}"
+        lo_s = "-inf" if math.isinf(low) else f"{low:g}"
+        raise _err(file, key, f"expected a value in {lo}{lo_s}, {hi_s}{hi}{u}, got {value!r}")
+    return v
+
+
+def _string(file: Path | str, key: str, value: Any, choices: Sequence[str] | None = None) -> str:
+    if not isinstance(value, str):
+        raise _err(file, key, f"expected a string, got {value!r}")
+    if choices is not None and value not in choices:
+        raise _err(file, key, f"expected one of {', '.join(map(repr, choices))}, got {value!r}")
+    return value
+
+
+def _table(file: Path | str, key: str, value: Any, allowed: Sequence[str]) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise _err(file, key, f"expected a table, got {value!r}")
+    unknown = sorted(set(value) - set(allowed))
+    if unknown:
+        raise _err(file, f"{key}.{unknown[0]}", f"unknown key; valid keys are {sorted(allowed)}")
+    return value
+
+
+def _set_dotted(data: dict[str, Any], key: str, value: Any, file: Path | str | None) -> None:
+    parts = key.split(".")
+    node: Any = data
+    where = file if file is not None else "<scenario>"
+    for i, part in enumerate(parts[:-1]):
+        nxt = parts[i + 1]
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise _err(where, key, f"index {part!r} is not in the list of {len(node)} entries")
+            node = node[int(part)]
+        else:
+            if part not in node:
+                node[part] = [] if nxt.isdigit() else {}
+            node = node[part]
+    last = parts[-1]
+    if isinstance(node, list):
+        if not last.isdigit() or int(last) >= len(node):
+            raise _err(where, key, f"index {last!r} is not in the list of {len(node)} entries")
+        node[int(last)] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        raise _err(where, key, f"cannot set a key inside {node!r}")
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"a.b=value"`` as ``("a.b", value)``; the value is read as TOML (``0.1``, ``true``,
+    ``[1, 2, 3]``, ``"text"``), and as a plain string when it is not TOML."""
+    if "=" not in text:
+        raise ConfigError(f"override {text!r}: expected KEY=VALUE, e.g. sensor.noise_std=0.1")
+    key, _, val = text.partition("=")
+    key, val = key.strip(), val.strip()
+    if not key:
+        raise ConfigError(f"override {text!r}: empty key")
+    try:
+        value = tomllib.loads(f"v = {val}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = val
+    return key, value
+
+
+# ------------------------------------------------------------------------ robots, reach
+@functools.lru_cache(maxsize=16)
+def _robot(name: str, velocity_limit: tuple[float, ...] | None) -> Robot:
+    if velocity_limit is None:
+        return Robot.load(name)
+    spec = read_robot_spec(name)
+    nv = Robot.load(name).nv
+    limits = velocity_limit * nv if len(velocity_limit) == 1 else velocity_limit
+    return Robot.from_spec(replace(spec, velocity_limits=tuple(limits)))
+
+
+def chain_reach(robot: Robot) -> tuple[np.ndarray, float, str]:
+    """The reach bound of the joint chain to the end-effector frame (module docstring).
+
+    Returns:
+        (origin (3,) of the first joint of the chain [m, world], reach [m], its name).
+    """
+    model, data = robot.model, robot.model.createData()
+    q = robot.home
+    pin.forwardKinematics(model, data, q)
+    pin.updateFramePlacements(model, data)
+    chain = []
+    j = int(model.frames[robot.ee_frame_id].parentJoint)
+    while j > 0:
+        chain.append(j)
+        j = int(model.parents[j])
+    chain.reverse()
+    if not chain:
+        p = data.oMf[robot.ee_frame_id].translation
+        return np.array(p), 0.0, "universe"
+    pts = [np.array(data.oMi[j].translation) for j in chain] + [np.array(data.oMf[robot.ee_frame_id].translation)]
+    reach = float(sum(np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:], strict=True)))
+    for j in chain:
+        jm = model.joints[j]
+        if "Prismatic" in jm.shortname() or "P" == jm.shortname()[-1:]:
+            lo, hi = robot.lower[jm.idx_q], robot.upper[jm.idx_q]
+            reach += float(hi - lo) if np.isfinite(hi - lo) else math.inf
+    return pts[0], reach, str(model.names[chain[0]])
+
+
+def position_ik(
+    robot: Robot, target: np.ndarray, q0: np.ndarray, *, tol: float, iters: int = 200, restarts: int = 8
+) -> tuple[np.ndarray, float]:
+    """Damped least-squares position IK within the joint limits, with seeded restarts.
+
+    Returns:
+        (best configuration, its distance to the target [m]).
+    """
+    model, data = robot.model, robot.model.createData()
+    fid = robot.ee_frame_id
+    rng = np.random.default_rng(0)
+    starts = [np.array(q0, dtype=float), np.array(robot.home, dtype=float)]
+    starts += [robot.random_configuration(rng) for _ in range(restarts)]
+    lo = np.where(np.isfinite(robot.lower), robot.lower, -1e9)
+    hi = np.where(np.isfinite(robot.upper), robot.upper, 1e9)
+    one_dof = np.array([model.joints[j].nq == 1 for j in range(1, model.njoints)])
+    iq = np.array([model.joints[j].idx_q for j in range(1, model.njoints)])[one_dof]
+    best_q, best_e = starts[0], math.inf
+    lam2 = 1e-4
+    for q in starts:
+        q = q.copy()
+        for _ in range(iters):
+            pin.forwardKinematics(model, data, q)
+            p = pin.updateFramePlacement(model, data, fid).translation
+            e = target - p
+            err = float(np.linalg.norm(e))
+            if err < best_e:
+                best_q, best_e = q.copy(), err
+            if err < 0.25 * tol:
+                return best_q, best_e
+            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(3), e)
+            n = float(np.linalg.norm(dq))
+            if n > 0.3:
+                dq *= 0.3 / n
+            q = pin.integrate(model, q, dq)
+            q[iq] = np.clip(q[iq], lo[iq], hi[iq])
+    return best_q, best_e
+
+
+def _check_targets(file: Path | str, key: str, robot: Robot, targets: Sequence[Target], q0: np.ndarray, tol: float) -> None:
+    origin, reach, jname = chain_reach(robot)
+    for i, t in enumerate(targets):
+        k = f"{key}[{i}]" if len(targets) > 1 else key
+        p = np.array(t.position)
+        dist = float(np.linalg.norm(p - origin))
+        if dist > reach + tol:
+            raise _err(
+                file,
+                k,
+                f"unreachable target {list(t.position)}: it is {dist:.3f} m from the first joint "
+                f"({jname} at {np.array2string(origin, precision=3)}) but {robot.name} reaches at most "
+                f"{reach:.3f} m (joint chain)",
+            )
+        _, err = position_ik(robot, p, q0, tol=tol)
+        if err > tol:
+            raise _err(
+                file,
+                k,
+                f"unreachable target {list(t.position)}: position IK within the joint limits got no closer "
+                f"than {err:.3f} m (success_tolerance {tol:g} m)",
+            )
+
+
+# ------------------------------------------------------------------------ sections
+_TOP_KEYS = (
+    "name",
+    "description",
+    "robot",
+    "start",
+    "velocity_limit",
+    "control_rate",
+    "time_limit",
+    "success_tolerance",
+    "collision_threshold",
+    "task",
+    "obstacles",
+    "sensor",
+    "filter",
+    "nominal",
+    "tracker",
+    "simulation",
+)
+
+
+def _parse_target(file: Path | str, key: str, value: Any) -> Target:
+    if isinstance(value, dict):
+        tbl = _table(file, key, value, ("position", "rpy"))
+        if "position" not in tbl:
+            raise _err(file, f"{key}.position", "missing (required)")
+        pos = _floats(file, f"{key}.position", tbl["position"], 3)
+        rpy = _floats(file, f"{key}.rpy", tbl["rpy"], 3) if "rpy" in tbl else None
+        return Target(pos, rpy)  # type: ignore[arg-type]
+    return Target(_floats(file, key, value, 3))  # type: ignore[arg-type]
+
+
+def _parse_task(file: Path | str, data: Any) -> tuple[Target, ...]:
+    tbl = _table(file, "task", data, ("target", "targets"))
+    if ("target" in tbl) == ("targets" in tbl):
+        raise _err(file, "task", "expected exactly one of 'target' (a position) or 'targets' (a list)")
+    if "target" in tbl:
+        return (_parse_target(file, "task.target", tbl["target"]),)
+    items = tbl["targets"]
+    if not isinstance(items, list) or not items:
+        raise _err(file, "task.targets", f"expected a non-empty list of targets, got {items!r}")
+    return tuple(_parse_target(file, f"task.targets[{i}]", t) for i, t in enumerate(items))
+
+
+def _parse_obstacles(file: Path | str, data: Any) -> tuple[ObstacleSpec, ...]:
+    if not isinstance(data, list):
+        raise _err(file, "obstacles", f"expected a list of tables ([[obstacles]]), got {data!r}")
+    out = []
+    for i, ob in enumerate(data):
+        key = f"obstacles[{i}]"
+        if not isinstance(ob, dict):
+            raise _err(file, key, f"expected a table, got {ob!r}")
+        if "radius" not in ob:
+            raise _err(file, f"{key}.radius", "missing (required)")
+        if "motion" not in ob:
+            raise _err(file, f"{key}.motion", "missing (required)")
+        r = ob["radius"]
+        if not _is_number(r) or not math.isfinite(float(r)) or float(r) <= 0:
+            raise _err(file, f"{key}.radius", f"expected a positive length [m], got {r!r}")
+        kind = _string(file, f"{key}.motion", ob["motion"])
+        params = {k: v for k, v in ob.items() if k not in ("radius", "motion")}
+        try:
+            values = check_motion_params(kind, params)
+        except MotionParamError as e:
+            raise _err(file, f"{key}.{e.key}", e.problem) from None
+        out.append(ObstacleSpec(float(r), kind, values))
+    return tuple(out)
+
+
+def _parse_sensor(file: Path | str, data: Any, control_rate: float) -> SensorSpec:
+    keys = [f for f in SensorSpec.__dataclass_fields__]
+    tbl = _table(file, "sensor", data, keys)
+    kw: dict[str, Any] = {}
+    if "rate" in tbl:
+        kw["rate"] = _number(file, "sensor.rate", tbl["rate"], low=0.0, low_open=True, unit="Hz")
+    rate = kw.get("rate", min(SensorSpec.rate, control_rate))
+    if rate > control_rate * (1 + 1e-9):
+        raise _err(file, "sensor.rate", f"expected at most the control rate {control_rate:g} Hz, got {rate:g}")
+    kw["rate"] = rate
+    if "noise_std" in tbl:
+        kw["noise_std"] = _number(file, "sensor.noise_std", tbl["noise_std"], low=0.0, unit="m")
+    for k in ("dropout_prob", "outlier_prob"):
+        if k in tbl:
+            kw[k] = _number(file, f"sensor.{k}", tbl[k], low=0.0, high=1.0)
+    if "outlier_magnitude" in tbl:
+        kw["outlier_magnitude"] = _number(file, "sensor.outlier_magnitude", tbl["outlier_magnitude"], low=0.0,
+                                          unit="sigmas")
+    if "latency" in tbl:
+        lat = tbl["latency"]
+        if not isinstance(lat, int) or isinstance(lat, bool) or lat < 0:
+            raise _err(file, "sensor.latency", f"expected an integer >= 0 [sensor periods], got {lat!r}")
+        kw["latency"] = lat
+    if "freeze_after" in tbl:
+        kw["freeze_after"] = _number(file, "sensor.freeze_after", tbl["freeze_after"], low=0.0, unit="s")
+    if "freeze_duration" in tbl:
+        kw["freeze_duration"] = _number(file, "sensor.freeze_duration", tbl["freeze_duration"], low=0.0, unit="s",
+                                        allow_inf=True)
+    if "oracle" in tbl:
+        if not isinstance(tbl["oracle"], bool):
+            raise _err(file, "sensor.oracle", f"expected true or false, got {tbl['oracle']!r}")
+        kw["oracle"] = tbl["oracle"]
+    return SensorSpec(**kw)
+
+
+def _parse_filter(file: Path | str, data: Any) -> FilterSpec:
+    from wbsafe.barriers import BARRIERS
+
+    tbl = _table(file, "filter", data, list(FilterSpec.__dataclass_fields__))
+    kw: dict[str, Any] = {}
+    if "method" in tbl:
+        kw["method"] = _string(file, "filter.method", tbl["method"], [*sorted(BARRIERS), UNFILTERED])
+    if "alpha" in tbl:
+        kw["alpha"] = _number(file, "filter.alpha", tbl["alpha"], low=0.0, low_open=True, unit="1/s")
+    if "eps" in tbl:
+        kw["eps"] = _number(file, "filter.eps", tbl["eps"], low=0.0, high=1.0, low_open=True, high_open=True)
+    if "kappa" in tbl:
+        kw["kappa"] = _number(file, "filter.kappa", tbl["kappa"], low=0.0)
+    if "margin" in tbl:
+        kw["margin"] = _number(file, "filter.margin", tbl["margin"], low=0.0, unit="m")
+    if "influence_distance" in tbl:
+        kw["influence_distance"] = _number(file, "filter.influence_distance", tbl["influence_distance"], low=0.0,
+                                           low_open=True, unit="m")
+    if "solver" in tbl:
+        from wbsafe.solvers import SOLVERS
+
+        kw["solver"] = _string(file, "filter.solver", tbl["solver"], sorted(SOLVERS))
+    return FilterSpec(**kw)
+
+
+def _parse_nominal(file: Path | str, data: Any, dt: float) -> NominalSpec:
+    tbl = _table(file, "nominal", data, ("controller", "gain"))
+    kw: dict[str, Any] = {}
+    if "controller" in tbl:
+        kw["controller"] = _string(file, "nominal.controller", tbl["controller"], NOMINAL_NAMES)
+    if "gain" in tbl:
+        kw["gain"] = _number(file, "nominal.gain", tbl["gain"], low=0.0, low_open=True, high=1.0 / dt, unit="1/s")
+    return NominalSpec(**kw)
+
+
+def _parse_tracker(file: Path | str, data: Any) -> TrackerSpec:
+    tbl = _table(file, "tracker", data, list(TrackerSpec.__dataclass_fields__))
+    given = [k for k in ("accel_std", "process_std", "Q") if k in tbl]
+    if len(given) > 1:
+        raise _err(file, f"tracker.{given[1]}", f"give at most one of accel_std, process_std and Q; got {given}")
+    kw: dict[str, Any] = {}
+    for k, unit in (("accel_std", "m/s^2"), ("process_std", "")):
+        if k in tbl:
+            kw[k] = _number(file, f"tracker.{k}", tbl[k], low=0.0, unit=unit)
+    if "Q" in tbl:
+        Q = tbl["Q"]
+        if not (isinstance(Q, list) and len(Q) == 6):
+            raise _err(file, "tracker.Q", f"expected a 6x6 matrix (6 lists of 6 numbers), got {Q!r}")
+        rows = tuple(_floats(file, f"tracker.Q[{i}]", row, 6) for i, row in enumerate(Q))
+        M = np.array(rows)
+        if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(0.5 * (M + M.T))) < -1e-12:
+            raise _err(file, "tracker.Q", "expected a symmetric positive semi-definite matrix")
+        kw["Q"] = rows
+    if "init_vel_std" in tbl:
+        kw["init_vel_std"] = _number(file, "tracker.init_vel_std", tbl["init_vel_std"], low=0.0, low_open=True,
+                                     unit="m/s")
+    if "gate_prob" in tbl:
+        kw["gate_prob"] = _number(file, "tracker.gate_prob", tbl["gate_prob"], low=0.0, high=1.0, low_open=True,
+                                  high_open=True)
+    return TrackerSpec(**kw)
+
+
+def _parse_simulation(file: Path | str, data: Any) -> SimulationSpec:
+    tbl = _table(file, "simulation", data, ("mode", "timestep", "kv"))
+    kw: dict[str, Any] = {}
+    if "mode" in tbl:
+        kw["mode"] = _string(file, "simulation.mode", tbl["mode"], SIM_MODES)
+    if "timestep" in tbl:
+        kw["timestep"] = _number(file, "simulation.timestep", tbl["timestep"], low=0.0, low_open=True, unit="s")
+    if "kv" in tbl:
+        kw["kv"] = _number(file, "simulation.kv", tbl["kv"], low=0.0, low_open=True, unit="N m s/rad")
+    return SimulationSpec(**kw)
+
+
+def parse_scenario(
+    data: Mapping[str, Any], file: Path | str, *, check_reach: bool = True, source: Path | None = None
+) -> Scenario:
+    """Validate parsed TOML ``data`` (from ``file``, named in errors) into a :class:`Scenario`.
+
+    Args:
+        data: the parsed TOML.
+        file: the file name used in error messages.
+        check_reach: check that every target is reachable (module docstring).
+        source: the file to record as :attr:`Scenario.source` (default: ``file``).
+    """
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{file}: expected a table at the top level, got {data!r}")
+    unknown = sorted(set(data) - set(_TOP_KEYS))
+    if unknown:
+        raise _err(file, unknown[0], f"unknown key; valid keys are {sorted(_TOP_KEYS)}")
+    for req in ("name", "robot", "task"):
+        if req not in data:
+            raise _err(file, req, "missing (required)")
+    name = _string(file, "name", data["name"])
+    description = _string(file, "description", data.get("description", ""))
+    robot_name = _string(file, "robot", data["robot"])
+    try:
+        read_robot_spec(robot_name)
+    except (RobotLoadError, ConfigError) as e:
+        raise _err(file, "robot", str(e)) from None
+    control_rate = _number(file, "control_rate", data.get("control_rate", 100.0), low=0.0, low_open=True, unit="Hz")
+    time_limit = _number(file, "time_limit", data.get("time_limit", 10.0), low=0.0, low_open=True, unit="s")
+    tol = _number(file, "success_tolerance", data.get("success_tolerance", 0.02), low=0.0, low_open=True, unit="m")
+    coll = _number(file, "collision_threshold", data.get("collision_threshold", 0.0), low=0.0, unit="m")
+    targets = _parse_task(file, data["task"])
+    obstacles = _parse_obstacles(file, data.get("obstacles", []))
+    sensor = _parse_sensor(file, data.get("sensor", {}), control_rate)
+    filt = _parse_filter(file, data.get("filter", {}))
+    nominal = _parse_nominal(file, data.get("nominal", {}), 1.0 / control_rate)
+    tracker = _parse_tracker(file, data.get("tracker", {}))
+    simulation = _parse_simulation(file, data.get("simulation", {}))
+
+    vel: tuple[float, ...] | None = None
+    if "velocity_limit" in data:
+        v = data["velocity_limit"]
+        vel = (float(_number(file, "velocity_limit", v, low=0.0, low_open=True, unit="rad/s")),) if _is_number(v) \
+            else _floats(file, "velocity_limit", v)
+        if any(x <= 0 for x in vel):
+            raise _err(file, "velocity_limit", f"expected positive speeds [rad/s], got {list(vel)}")
+    try:
+        robot = _robot(robot_name, vel)
+    except (RobotLoadError, ParameterError, MissingExtraError) as e:
+        raise _err(file, "velocity_limit" if vel is not None else "robot", str(e)) from None
+    if vel is not None and len(vel) not in (1, robot.nv):
+        raise _err(file, "velocity_limit", f"expected one number or {robot.nv} numbers, got {len(vel)}")
+
+    start: tuple[float, ...] | None = None
+    if "start" in data and data["start"] != "home":
+        start = _floats(file, "start", data["start"], robot.nq)
+        q = np.array(start)
+        bad = [i for i in range(robot.nq) if not (robot.lower[i] - 1e-9 <= q[i] <= robot.upper[i] + 1e-9)]
+        if bad:
+            i = bad[0]
+            raise _err(file, "start", f"joint {i} outside its limits: {robot.lower[i]:.4f} <= {q[i]:.4f} <= "
+                                      f"{robot.upper[i]:.4f} is false")
+    q0 = robot.home if start is None else np.array(start)
+    if check_reach:
+        _check_targets(file, "task.target" if "target" in data["task"] else "task.targets", robot, targets, q0, tol)
+    return Scenario(
+        name=name,
+        robot=robot_name,
+        targets=targets,
+        obstacles=obstacles,
+        description=description,
+        start=start,
+        velocity_limit=vel,
+        control_rate=control_rate,
+        time_limit=time_limit,
+        success_tolerance=tol,
+        collision_threshold=coll,
+        sensor=sensor,
+        filter=filt,
+        nominal=nominal,
+        tracker=tracker,
+        simulation=simulation,
+        source=source if source is not None else (file if isinstance(file, Path) else None),
+        raw=copy.deepcopy(dict(data)),
+    )
+
+
+def available_scenarios() -> list[str]:
+    """Names of the scenarios shipped in ``wbsafe/scenarios/``."""
+    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
+
+
+def load_scenario(
+    name_or_path: str | os.PathLike[str],
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    check_reach: bool = True,
+) -> Scenario:
+    """Read a shipped scenario by name (``panda-crossing``) or a scenario file by path.
+
+    Args:
+        name_or_path: a name from :func:`available_scenarios` or a ``.toml`` path.
+        overrides: dotted keys to set before validation (see :meth:`Scenario.with_overrides`).
+        check_reach: check the targets' reachability (module docstring).
+    """
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = SCENARIOS_DIR / f"{name_or_path}.toml"
+        if not path.exists():
+            raise ConfigError(
+                f"unknown scenario {str(name_or_path)!r}; expected one of {available_scenarios()} "
+                "or the path of a scenario .toml file"
+            )
+    if not path.exists():
+        raise ConfigError(f"scenario file {path} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from e
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read: {e}") from e
+    if overrides:
+        for key, value in overrides.items():
+            _set_dotted(data, key, value, path)
+        return parse_scenario(data, f"{path} (with overrides)", check_reach=check_reach, source=path)
+    return parse_scenario(data, path, check_reach=check_reach)
