@@ -1,0 +1,152 @@
+"""Monte Carlo sweeps: seeding, streaming rows, resume after a kill, executors, summaries."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import sweep_fakes
+
+from wbsafe.exceptions import ConfigError, ParameterError
+from wbsafe.experiments.summary import summarize, to_markdown, wilson_interval, write_summary
+from wbsafe.experiments.sweep import ROWS_FILE, SweepSpec, is_timing_field, read_rows, run_sweep, stable_seed
+
+TESTS = Path(__file__).resolve().parent
+
+
+def _strip(rows):
+    return sorted(({k: v for k, v in r.items() if not is_timing_field(k)} for r in rows), key=lambda r: r["key"])
+
+
+def test_seeds_are_stable_and_shared_across_methods():
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 3, {"kappa": (0.5, 1.0)})
+    tasks = spec.tasks()
+    assert len(tasks) == 2 * 2 * 3 * 2
+    assert len({t.key for t in tasks}) == len(tasks)
+    by = {(t.method, t.sigma, t.params, t.index): t.seed for t in tasks}
+    # common random numbers: method and params do not change the seed; sigma and index do
+    assert by[("nominal", 0.01, (("kappa", 0.5),), 1)] == by[("drcbf-tight", 0.01, (("kappa", 1.0),), 1)]
+    assert by[("nominal", 0.01, (("kappa", 0.5),), 1)] != by[("nominal", 0.1, (("kappa", 0.5),), 1)]
+    assert by[("nominal", 0.01, (("kappa", 0.5),), 1)] != by[("nominal", 0.01, (("kappa", 0.5),), 2)]
+    assert stable_seed("s", 0.01, 1) == by[("nominal", 0.01, (("kappa", 0.5),), 1)]
+    # the same in another interpreter (no per-process hash randomisation)
+    other = subprocess.run([sys.executable, "-c", "from wbsafe.experiments.sweep import stable_seed;"
+                            "print(stable_seed('s', 0.01, 1))"], capture_output=True, text=True, check=True)
+    assert int(other.stdout) == stable_seed("s", 0.01, 1)
+    assert 0 <= stable_seed("s", 0.01, 1) < 2**63
+
+
+def test_spec_validation():
+    with pytest.raises(ParameterError, match="trials must be >= 1, got 0"):
+        SweepSpec("s", ("nominal",), (0.1,), 0)
+    with pytest.raises(ParameterError, match=r"sigmas must be finite and >= 0 \[m\]"):
+        SweepSpec("s", ("nominal",), (-0.1,), 3)
+    with pytest.raises(ParameterError, match="unknown executor 'dask'"):
+        run_sweep(SweepSpec("s", ("nominal",), (0.1,), 1), "/tmp/never", executor="dask", fn=sweep_fakes.fake_task)
+
+
+def test_sweep_streams_rows_and_resume_skips_done(tmp_path):
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 5)
+    rows1 = run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False, max_tasks=7)
+    assert len(rows1) == 7 and len(read_rows(tmp_path)) == 7
+    rows2 = run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False)
+    keys = [r["key"] for r in read_rows(tmp_path)]
+    assert len(rows2) == 20 and len(keys) == 20 and len(set(keys)) == 20
+    # a third run has nothing left to do
+    assert len(run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False)) == 20
+    assert len(read_rows(tmp_path)) == 20
+
+
+def test_torn_last_line_is_cut_and_corrupt_middle_line_is_reported(tmp_path):
+    spec = SweepSpec("s", ("nominal",), (0.1,), 4)
+    run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False, max_tasks=2)
+    path = tmp_path / ROWS_FILE
+    with path.open("a") as fh:
+        fh.write('{"key": "nominal|0.1||2", "outc')  # a write cut short
+    assert len(read_rows(tmp_path)) == 2
+    rows = run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False)
+    assert sorted(r["trial"] for r in read_rows(tmp_path)) == [0, 1, 2, 3] and len(rows) == 4
+    lines = path.read_text().splitlines()
+    lines.insert(1, "not json")
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ConfigError, match=r"rows.jsonl: line 2 is not valid JSON"):
+        read_rows(tmp_path)
+
+
+def test_other_scenario_in_the_same_folder_is_refused(tmp_path):
+    run_sweep(SweepSpec("a", ("nominal",), (0.1,), 1), tmp_path, fn=sweep_fakes.fake_task, progress=False)
+    with pytest.raises(ConfigError, match="holds a sweep of scenario 'a'"):
+        run_sweep(SweepSpec("b", ("nominal",), (0.1,), 1), tmp_path, fn=sweep_fakes.fake_task, progress=False)
+
+
+def test_killed_sweep_resumes_without_losing_or_repeating_a_trial(tmp_path):
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(TESTS)!r})
+        import sweep_fakes
+        from wbsafe.experiments.sweep import SweepSpec, run_sweep
+        spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.05, 0.1), 20)
+        run_sweep(spec, {str(tmp_path)!r}, fn=sweep_fakes.fake_task, progress=False, workers=2)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], start_new_session=True)
+    rows_path = tmp_path / ROWS_FILE
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if rows_path.exists() and len(rows_path.read_text().splitlines()) >= 15:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the parent and its workers, mid-sweep
+    proc.wait()
+    n_before = len(read_rows(tmp_path))
+    assert 15 <= n_before < 120
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.05, 0.1), 20)
+    run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False)
+    keys = [r["key"] for r in read_rows(tmp_path)]
+    assert len(keys) == 120 and len(set(keys)) == 120
+    assert set(keys) == {t.key for t in spec.tasks()}
+
+
+def test_local_pool_and_serial_give_identical_rows(tmp_path):
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 3)
+    a = run_sweep(spec, tmp_path / "a", fn=sweep_fakes.fake_task, progress=False, workers=1)
+    b = run_sweep(spec, tmp_path / "b", fn=sweep_fakes.fake_task, progress=False, workers=2)
+    assert _strip(a) == _strip(b)
+
+
+def test_wilson_interval_numbers():
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    lo, hi = wilson_interval(5, 10)
+    assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    lo, hi = wilson_interval(1000, 1000)
+    assert hi == 1.0 and lo == pytest.approx(0.99617, abs=1e-4)
+
+
+def test_summary_rates_sum_to_one_and_intervals_contain_them(tmp_path):
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 40, {"kappa": (0.5, 1.0)})
+    rows = run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False, workers=2)
+    cells = write_summary(rows, tmp_path, "fake")
+    assert len(cells) == 2 * 2 * 2
+    for c in cells:
+        assert c.n == 40
+        assert c.success + c.collision + c.stuck == pytest.approx(1.0, abs=1e-12)
+        for name in ("success", "collision", "stuck"):
+            lo, hi = getattr(c, f"{name}_ci")
+            assert lo <= getattr(c, name) <= hi
+    # nominal collides more often than drcbf-tight in the fake (shared seeds make it paired)
+    nom = [c for c in cells if c.method == "nominal"]
+    tight = [c for c in cells if c.method == "drcbf-tight"]
+    assert sum(c.collision for c in nom) > sum(c.collision for c in tight)
+    md = (tmp_path / "summary.md").read_text()
+    assert "| nominal | kappa=0.5 | 0.01 | 40 |" in md
+    assert json.loads((tmp_path / "summary.json").read_text())[0]["n"] == 40
+    assert (tmp_path / "rates.png").stat().st_size > 1000
+    assert (tmp_path / "collision_vs_stuck.png").stat().st_size > 1000
+    assert to_markdown(summarize(rows)).count("\n") == 2 + len(cells)

@@ -1,0 +1,201 @@
+"""Summaries of sweep rows: rates with Wilson intervals per cell, Markdown, JSON and plots."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.stats import norm
+
+OUTCOMES = ("success", "collision", "stuck")
+
+
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval for a binomial rate ``k/n`` (robust at rates near 0 or 1)."""
+    if n <= 0:
+        return (math.nan, math.nan)
+    z = float(norm.ppf(0.5 + confidence / 2.0))
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+@dataclass(frozen=True)
+class CellSummary:
+    """Outcome rates of one (method, sigma, params) cell."""
+
+    method: str
+    sigma: float
+    params: str  # JSON of the cell's parameter values
+    n: int
+    success: float
+    collision: float
+    stuck: float
+    success_ci: tuple[float, float]
+    collision_ci: tuple[float, float]
+    stuck_ci: tuple[float, float]
+    min_distance_median: float
+    time_to_goal_median: float
+    cbf_violation_fraction: float
+    effective_radius_median: float
+    filter_step_median_us: float
+
+
+def _nanmedian(values: Sequence[float]) -> float:
+    a = np.asarray(values, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if a.size else math.nan
+
+
+def summarize(rows: Iterable[Mapping[str, Any]]) -> list[CellSummary]:
+    """One :class:`CellSummary` per cell, sorted by method, params and sigma."""
+    cells: dict[tuple[str, float, str], list[Mapping[str, Any]]] = defaultdict(list)
+    for r in rows:
+        cells[(str(r["method"]), float(r["sigma"]), str(r.get("cell_params", "{}")))].append(r)
+    out = []
+    for (method, sigma, params), rs in sorted(cells.items()):
+        n = len(rs)
+        counts = {o: sum(1 for r in rs if r["outcome"] == o) for o in OUTCOMES}
+        ttg = [float(r["time_to_goal"]) for r in rs if r["outcome"] == "success"]
+        steps = np.array([float(r.get("n_steps", 0)) for r in rs])
+        viol = np.array([float(r.get("cbf_violation_fraction", math.nan)) for r in rs])
+        ok = np.isfinite(viol) & (steps > 0)
+        out.append(CellSummary(
+            method=method, sigma=sigma, params=params, n=n,
+            success=counts["success"] / n, collision=counts["collision"] / n, stuck=counts["stuck"] / n,
+            success_ci=wilson_interval(counts["success"], n),
+            collision_ci=wilson_interval(counts["collision"], n),
+            stuck_ci=wilson_interval(counts["stuck"], n),
+            min_distance_median=float(np.median([float(r["min_distance"]) for r in rs])),
+            time_to_goal_median=float(np.median(ttg)) if ttg else math.nan,
+            # steps-weighted: the per-step frequency over all steps of the cell
+            cbf_violation_fraction=float(np.sum(viol[ok] * steps[ok]) / np.sum(steps[ok])) if ok.any() else math.nan,
+            effective_radius_median=_nanmedian([float(r.get("mean_effective_radius", math.nan)) for r in rs]),
+            filter_step_median_us=1e6 * _nanmedian([float(r.get("median_filter_time", math.nan)) for r in rs]),
+        ))
+    return out
+
+
+def _fmt_rate(p: float, ci: tuple[float, float]) -> str:
+    return f"{p:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+def to_markdown(cells: Sequence[CellSummary], title: str = "") -> str:
+    """A Markdown table: rates with 95% Wilson intervals, distances, violation frequency."""
+    lines = [f"## {title}", ""] if title else []
+    lines += [
+        "| method | params | sigma [m] | n | success [95% CI] | collision [95% CI] | stuck [95% CI] | "
+        "min dist median [m] | time to goal [s] | CBF violated (true state), per step | filter step [µs] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in cells:
+        params = ", ".join(f"{k}={v:g}" for k, v in json.loads(c.params).items()) or "-"
+        lines.append(
+            f"| {c.method} | {params} | {c.sigma:g} | {c.n} | {_fmt_rate(c.success, c.success_ci)} | "
+            f"{_fmt_rate(c.collision, c.collision_ci)} | {_fmt_rate(c.stuck, c.stuck_ci)} | "
+            f"{c.min_distance_median:.4f} | {c.time_to_goal_median:.2f} | {c.cbf_violation_fraction:.4f} | "
+            f"{c.filter_step_median_us:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_summary(rows: Sequence[Mapping[str, Any]], out_dir: str | Path, title: str = "") -> list[CellSummary]:
+    """Write ``summary.md``, ``summary.json`` and the plots into ``out_dir``."""
+    out = Path(out_dir)
+    cells = summarize(rows)
+    (out / "summary.md").write_text(to_markdown(cells, title))
+    (out / "summary.json").write_text(json.dumps([asdict(c) for c in cells], indent=2, allow_nan=True))
+    plot_rates(cells, out / "rates.png", title)
+    if any(json.loads(c.params) for c in cells):
+        plot_tradeoff(cells, out / "collision_vs_stuck.png", title)
+    return cells
+
+
+def plot_rates(cells: Sequence[CellSummary], path: Path, title: str = "") -> None:
+    """Success / collision / stuck rate per sigma, one line per (method, params)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), sharey=True)
+    groups: dict[tuple[str, str], list[CellSummary]] = defaultdict(list)
+    for c in cells:
+        groups[(c.method, c.params)].append(c)
+    for (method, params), cs in sorted(groups.items()):
+        cs = sorted(cs, key=lambda c: c.sigma)
+        p = ", ".join(f"{k}={v:g}" for k, v in json.loads(params).items())
+        label = method + (f" ({p})" if p else "")
+        s = [c.sigma for c in cs]
+        for ax, name in zip(axes, OUTCOMES, strict=True):
+            rate = np.array([getattr(c, name) for c in cs])
+            ci = np.array([getattr(c, f"{name}_ci") for c in cs])
+            ax.errorbar(s, rate, yerr=[rate - ci[:, 0], ci[:, 1] - rate], marker="o", capsize=3, label=label)
+    for ax, name in zip(axes, OUTCOMES, strict=True):
+        ax.set_title(name)
+        ax.set_xlabel("sensor noise sigma [m]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("rate (95% Wilson CI)")
+    axes[-1].legend(fontsize=7, loc="best")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_tradeoff(cells: Sequence[CellSummary], path: Path, title: str = "") -> None:
+    """Collision rate against stuck rate over the parameter sweep: one curve per (method, sigma)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    groups: dict[tuple[str, float], list[CellSummary]] = defaultdict(list)
+    for c in cells:
+        groups[(c.method, c.sigma)].append(c)
+    for (method, sigma), cs in sorted(groups.items()):
+        cs = sorted(cs, key=lambda c: c.params)
+        ax.plot([c.stuck for c in cs], [c.collision for c in cs], marker="o", label=f"{method}, sigma={sigma:g}")
+        for c in cs:
+            lab = ",".join(f"{v:g}" for v in json.loads(c.params).values())
+            ax.annotate(lab, (c.stuck, c.collision), fontsize=6, alpha=0.7)
+    ax.set_xlabel("stuck rate")
+    ax.set_ylabel("collision rate")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(title or "collision vs stuck over the parameter sweep (lower left is better)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_effective_radius(series: Mapping[str, tuple[Sequence[float], Sequence[float]]], path: Path,
+                          title: str = "") -> None:
+    """Effective safety radius over time, one curve per label (e.g. per sigma), as in the paper's Fig. 4."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for label, (t, r) in series.items():
+        ax.plot(t, r, label=label)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("effective safety radius [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,97 @@
+"""``wbsafe sweep``: the Monte Carlo study from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from wbsafe.exceptions import ParameterError
+from wbsafe.experiments.sweep import SweepSpec, run_sweep, stable_seed
+
+
+def _floats(text: str, what: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise ParameterError(f"{what} must be comma-separated numbers, got {text!r}") from None
+
+
+def _params(items: list[str]) -> dict[str, tuple[float, ...]]:
+    out: dict[str, tuple[float, ...]] = {}
+    for item in items:
+        if "=" not in item:
+            raise ParameterError(f"--param must look like name=v1,v2,...; got {item!r}")
+        name, vals = item.split("=", 1)
+        out[name.strip()] = _floats(vals, f"--param {name}")
+    return out
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from wbsafe.experiments.summary import plot_effective_radius, write_summary
+
+    spec = SweepSpec(
+        scenario=args.scenario,
+        methods=tuple(m.strip() for m in args.methods.split(",") if m.strip()),
+        sigmas=_floats(args.sigmas, "--sigmas"),
+        trials=args.trials,
+        params=_params(args.param or []),
+        mode=args.mode,
+    )
+    n_tasks = len(spec.tasks())
+    print(f"[sweep] {spec.scenario}: {len(spec.methods)} method(s) x {len(spec.sigmas)} sigma(s) x "
+          f"{len(spec.param_grid())} parameter set(s) x {spec.trials} trials = {n_tasks} trials, "
+          f"{args.workers} worker(s), executor {args.executor}, out {args.out}", flush=True)
+    t0 = time.perf_counter()
+    rows = run_sweep(spec, args.out, executor=args.executor, workers=args.workers, ray_address=args.ray_address)
+    wall = time.perf_counter() - t0
+    write_summary(rows, args.out, title=f"{spec.scenario}")
+    out = Path(args.out)
+    if not args.no_radius_plot:
+        _radius_plot(spec, out, plot_effective_radius)
+    print((out / "summary.md").read_text())
+    print(f"[sweep] {len(rows)} rows in {out / 'rows.jsonl'}; this run: {wall:.0f} s wall; "
+          f"summary: {out / 'summary.md'}, {out / 'summary.json'}, {out / 'rates.png'}")
+    return 0
+
+
+def _radius_plot(spec: SweepSpec, out: Path, plot: Callable[..., None]) -> None:
+    """Fig. 4 of the paper: the effective safety radius over time, one curve per sigma."""
+    import numpy as np
+
+    from wbsafe.experiments.trial import run_trial
+
+    dr = [m for m in spec.methods if m in ("drcbf-tight", "drcbf", "dr-radius")]
+    if not dr:
+        return
+    method = dr[0]
+    series = {}
+    for sigma in spec.sigmas:
+        res = run_trial(spec.scenario, method=method, sigma=sigma, seed=stable_seed(spec.scenario, sigma, 0),
+                        mode=spec.mode)
+        r = np.asarray(res.effective_radius, dtype=float)
+        if r.ndim > 1:
+            r = np.nanmean(r, axis=1)
+        series[f"sigma={sigma:g}"] = (np.asarray(res.times, dtype=float)[: len(r)], r)
+    plot(series, out / "effective_radius.png", f"{spec.scenario}: {method} effective safety radius (trial 0)")
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``wbsafe sweep`` to the CLI."""
+    p = sub.add_parser("sweep", help="Monte Carlo study: every method x sigma x parameter cell, many trials each")
+    p.add_argument("--scenario", default="panda-crossing", help="scenario name or file (default: panda-crossing)")
+    p.add_argument("--methods", default="nominal,fixed-margin,dr-radius,drcbf,drcbf-tight",
+                   help="comma-separated methods ('none' = unfiltered)")
+    p.add_argument("--sigmas", default="0.01,0.05,0.1", help="comma-separated sensor noise levels [m]")
+    p.add_argument("--trials", type=int, default=100, help="trials per cell (default: 100)")
+    p.add_argument("--param", action="append", metavar="NAME=V1,V2",
+                   help="sweep a filter parameter (repeatable), e.g. --param kappa=0.5,1,2")
+    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel workers")
+    p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray")
+    p.add_argument("--ray-address", default=None, help="address of an existing Ray cluster (executor ray)")
+    p.add_argument("--mode", choices=["kinematic", "mujoco"], default=None, help="simulation mode override")
+    p.add_argument("--out", required=True, help="output folder (rows.jsonl, summary.md/json, plots); resumable")
+    p.add_argument("--no-radius-plot", action="store_true", help="skip the effective-radius-over-time plot")
+    p.set_defaults(func=_cmd_sweep)
