@@ -104,7 +104,7 @@ def test_capsule_sphere_distances_match_coal(robot, rng):
     for _ in range(30):
         q = robot.random_configuration(rng)
         st = robot.kinematics(q)
-        centres = rng.uniform(-0.8, 0.8, size=(3, 3)) + [0, 0, 0.4]
+        centres = rng.uniform(-0.8, 0.8, size=(3, 3)) + np.array([0.0, 0.0, 0.4])
         radii = rng.uniform(0.02, 0.1, size=3)
         pairs = st.obstacle_pairs(centres, radii)
         assert len(pairs) == len(robot.capsules) * 3
