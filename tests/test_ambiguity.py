@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
+from dro_sampling import draw_in_ball, psd_sqrt
 from scipy import integrate
-from scipy.optimize import brentq
 from scipy.stats import chi, norm
 
 from wbsafe.ambiguity import (
@@ -26,11 +26,6 @@ from wbsafe.exceptions import CovarianceError, NonFiniteError, ParameterError, S
 # ---------------------------------------------------------------- helpers (test-local)
 
 
-def psd_sqrt(a: np.ndarray) -> np.ndarray:
-    w, v = np.linalg.eigh(a)
-    return (v * np.sqrt(np.clip(w, 0, None))) @ v.T
-
-
 def random_belief_cov(rng: np.random.Generator) -> np.ndarray:
     """6x6 covariance like a Kalman filter's: pos std 3-30 mm, vel std 0.03-0.15 m/s."""
     std = np.r_[rng.uniform(0.003, 0.03, 3), rng.uniform(0.03, 0.15, 3)]
@@ -46,39 +41,6 @@ def random_wishart_cov(rng: np.random.Generator, n: int = 6) -> np.ndarray:
     q, _ = np.linalg.qr(rng.normal(size=(n, n)))
     lam = 10.0 ** rng.uniform(-6, 0, n)
     return (q * lam) @ q.T
-
-
-def draw_in_ball(
-    rng: np.random.Generator, mu: np.ndarray, S: np.ndarray, r: float, frac: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """A Gaussian N(mu', S') with W2 = frac * r exactly (up to the root-search tolerance).
-
-    Direction: random mean shift m0 and random (non-symmetric) factor perturbation D0,
-    mu' = mu + t m0, S' = (S^1/2 + t D0)(S^1/2 + t D0)^T; Bures <= ||t D0||_F, so at
-    t0 = frac r / ||(m0, D0)|| the distance is <= frac r; a root search on t then puts
-    it on the sphere W2 = frac r.
-    """
-    n = mu.size
-    m0 = rng.normal(size=n)
-    D0 = rng.normal(size=(n, n))
-    root = psd_sqrt(S)
-    target = frac * r
-
-    def w2(t: float) -> tuple[float, np.ndarray, np.ndarray]:
-        B = root + t * D0
-        Sp = B @ B.T
-        mp = mu + t * m0
-        return gaussian_w2(mu, S, mp, Sp), mp, Sp
-
-    lo = target / math.sqrt(np.sum(m0**2) + np.sum(D0**2))
-    hi = 2.0 * lo
-    while w2(hi)[0] < target:
-        hi *= 2.0
-    t = brentq(lambda s: w2(s)[0] - target, lo, hi, xtol=1e-13 * lo, rtol=1e-12)
-    while w2(t)[0] > target:  # land inside, not just beside, the sphere
-        t *= 1 - 1e-10
-    _, mp, Sp = w2(t)
-    return mp, Sp
 
 
 # ---------------------------------------------------------------- validate_covariance

@@ -96,6 +96,18 @@ class ConicProblem:
         """Whether any cone has a nonzero cone part."""
         return self.A.shape[0] > 0 and self.A.shape[1] > 0 and bool(np.any(self.A) or np.any(self.b))
 
+    def as_linear(self) -> tuple[FloatArray, FloatArray]:
+        """All constraints as rows ``G x <= h``, for a problem without true cones.
+
+        Cones whose cone part is zero (``A_i = 0``, ``b_i = 0``) are the rows
+        ``-c_i^T x <= d_i``. Raises ValueError if a true cone is present.
+        """
+        if self.A.shape[0] == 0:
+            return self.G, self.h
+        if self.has_cones:
+            raise ValueError("problem has second-order cones; a QP backend cannot solve it")
+        return np.vstack([self.G, -self.c]), np.concatenate([self.h, self.d])
+
     def cone_residual(self, x: FloatArray) -> FloatArray:
         """``||A_i x + b_i|| - c_i^T x - d_i`` (k,): ``<= 0`` where cone i holds."""
         if self.A.shape[0] == 0:

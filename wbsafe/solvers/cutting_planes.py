@@ -142,8 +142,8 @@ class CuttingPlaneBackend(SolverBackend):
         A, b, c = problem.A, problem.b, problem.c
         k, m = A.shape[0], A.shape[1]
         G, h = problem.G, problem.h
-        if k and m == 0:
-            G, h = np.vstack([G, -c]), np.concatenate([h, problem.d])
+        if k and not problem.has_cones:  # cones without a cone part are linear rows
+            G, h = problem.as_linear()
             k = 0
         if not k:
             found, x, status, it = solve_qp_daqp(P, q, lb, ub, G, h)

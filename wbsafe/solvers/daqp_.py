@@ -67,9 +67,8 @@ class DaqpBackend(SolverBackend):
 
     def solve(self, problem: ConicProblem) -> Solution:
         t0 = time.perf_counter()
-        G, h = problem.G, problem.h
-        if problem.A.shape[0] and problem.A.shape[1] == 0:  # all-linear "cones": -c x <= d
-            G = np.vstack([G, -problem.c])
-            h = np.concatenate([h, problem.d])
+        if problem.has_cones:
+            return Solution(False, np.zeros(problem.n), "has cones (QP backend)", self.name, 0, 0.0)
+        G, h = problem.as_linear()
         found, x, status, it = solve_qp_daqp(problem.P, problem.q, problem.lb, problem.ub, G, h)
         return Solution(found, x, status, self.name, it, time.perf_counter() - t0)

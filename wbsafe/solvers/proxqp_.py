@@ -22,10 +22,9 @@ class ProxqpBackend(SolverBackend):
         import proxsuite
 
         t0 = time.perf_counter()
-        G, h = problem.G, problem.h
-        if problem.A.shape[0] and problem.A.shape[1] == 0:
-            G = np.vstack([G, -problem.c])
-            h = np.concatenate([h, problem.d])
+        if problem.has_cones:
+            return Solution(False, np.zeros(problem.n), "has cones (QP backend)", self.name, 0, 0.0)
+        G, h = problem.as_linear()
         n, r = problem.n, G.shape[0]
         qp = proxsuite.proxqp.dense.QP(n, 0, r, True)
         qp.settings.eps_abs = self.eps_abs

@@ -1,0 +1,808 @@
+"""Tests of wbsafe.filter.SafetyFilter (issue 4): every method on the Panda and the UR3.
+
+What is checked, and against what:
+
+- pass-through of commands that already satisfy every constraint;
+- unsafe commands are changed, and the output satisfies every stacked constraint, with
+  the residuals recomputed here in numpy from the FilterProblem's data, and that data
+  compared with the barrier formulas of the maths note written out per pair (sections 1,
+  3, 4, 4b; chi tail moments from scipy.stats.chi2 as in the note);
+- the DR guarantee at the filter's output: Gaussians inside each method's ambiguity set
+  (tests/dro_sampling.py), empirical CVaR of the true G <= 0 up to Monte Carlo error,
+  and the same check failing for the nominal filter's output;
+- the fast cone path (cutting planes) against Clarabel, and DAQP against ProxQP and
+  Clarabel for the linear methods;
+- infeasible scenes return a finite command inside the bounds, never raise;
+- bad input, weights, timings and self-collision rows.
+
+Scenes are random but seeded. Obstacles are placed at a stand-off beyond the placing
+method's ``effective_radius`` (where ``u = 0`` becomes feasible at rest), because the DR
+constraints are conservative: with the note's default ``kappa = 1.2`` and position std
+up to 2 cm, the tight per-block constraint needs about 0.28 m between the witness point
+and the obstacle centre before ``u = 0`` is feasible, and Theorem 1 (``drcbf``) needs
+``||p - mu_xi|| > c / 2`` (up to 0.45 m with velocity std 0.05 m/s) for any command at
+all; nearer scenes are infeasible for them (and are the subject of the infeasible-scene
+tests instead).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from dro_sampling import empirical_cvar, psd_sqrt, set_members, unit
+from scipy.stats import chi2, norm
+
+from wbsafe.barriers import PairGeometry, make_barrier
+from wbsafe.estimation import Belief
+from wbsafe.exceptions import CovarianceError, NonFiniteError, ParameterError, ShapeError, WbsafeError
+from wbsafe.filter import FilterProblem, FilterResult, FilterStatus, Obstacle, SafetyFilter
+from wbsafe.robot import Robot
+from wbsafe.solvers import make_solver
+
+METHODS = ["nominal", "fixed-margin", "dr-radius", "drcbf", "drcbf-tight"]
+LINEAR_METHODS = METHODS[:3]
+CONE_METHODS = METHODS[3:]
+ROBOTS = ["panda", "ur3"]
+
+#: Feasibility tolerance of an output [m^2/s for obstacle rows, rad/s for the box]:
+#: DAQP and Clarabel meet rows to about 1e-9; 1e-7 leaves room for their tolerances.
+FEAS_TOL = 1e-7
+
+
+@pytest.fixture(scope="module")
+def arms(panda: Robot, ur3: Robot) -> dict[str, Robot]:
+    return {"panda": panda, "ur3": ur3}
+
+
+# ---------------------------------------------------------------- residuals, written out
+
+
+def own_residuals(fp: FilterProblem, u: np.ndarray) -> dict[str, np.ndarray]:
+    """Every stacked constraint at ``u`` (``<= 0``: satisfied), from the raw data of ``fp``.
+
+    Obstacle rows ``||A_i u + b_i|| <= c_i^T u + d_i`` (``m = 0``: ``0 <= c_i^T u + d_i``),
+    self rows ``self_G u <= self_h``, box ``lb <= u <= ub``. Plain numpy, not
+    ``ConstraintBatch.residual`` or ``FilterProblem.residuals``.
+    """
+    cons = fp.obstacle_constraints
+    A, b, c, d = cons.A, cons.b, cons.c, cons.d
+    cone = np.linalg.norm(np.einsum("pij,j->pi", A, u) + b, axis=1) if A.shape[1] else np.zeros(len(d))
+    return {
+        "obstacle": cone - c @ u - d,
+        "self": fp.self_G @ u - fp.self_h,
+        "lower": fp.lb - u,
+        "upper": u - fp.ub,
+    }
+
+
+def max_residual(fp: FilterProblem, u: np.ndarray) -> float:
+    return max(float(np.max(r)) for r in own_residuals(fp, u).values() if r.size)
+
+
+def chi3_tail_moments_closed_form(eps: float) -> tuple[float, float]:
+    """Note 4b.2: ``m1 = 2 sqrt(2/pi) P(chi2_4 >= c) / eps``, ``m2 = 3 P(chi2_5 >= c) / eps``."""
+    c = chi2.ppf(1.0 - eps, 3)
+    return 2.0 * math.sqrt(2.0 / math.pi) * chi2.sf(c, 4) / eps, 3.0 * chi2.sf(c, 5) / eps
+
+
+def ball(S: np.ndarray, kappa: float) -> tuple[float, float]:
+    """``r = kappa sqrt(tr S)`` (eq. 10) and ``lam_hi = (sqrt(lambda_max S) + r)^2`` (eq. 14)."""
+    r = kappa * math.sqrt(float(np.trace(S)))
+    return r, (math.sqrt(max(float(np.linalg.eigvalsh(S)[-1]), 0.0)) + r) ** 2
+
+
+def reference_residual(
+    method: str, prm: dict[str, Any], p: np.ndarray, J: np.ndarray, d_s: float, ob: Obstacle, u: np.ndarray
+) -> float:
+    """Left minus right side of one pair's constraint at ``u``, from the note's formulas."""
+    alpha, margin = prm["alpha"], prm["margin"]
+    mean, cov = ob.mean, ob.cov
+    a = J @ u
+    delta = p - mean[:3]
+    mu_v = mean[3:]
+    d = d_s + margin
+    if method == "dr-radius":
+        d += prm["kappa"] * math.sqrt(float(np.trace(cov[:3, :3])))
+    g_nom = -2.0 * delta @ a + 2.0 * delta @ mu_v - alpha * (delta @ delta - d * d)  # section 1
+    if method in LINEAR_METHODS:
+        return float(g_nom)
+    eps, kappa = prm["eps"], prm["kappa"]
+    tau = norm.pdf(norm.ppf(1.0 - eps)) / eps
+    if method == "drcbf":  # section 3, joint ball over the 6-D state
+        r, lam = ball(cov, kappa)
+        coef = 2.0 * r + 2.0 * tau * math.sqrt(lam)
+        const = alpha * d * d + ((np.linalg.norm(mu_v) + r) ** 2 + 3.0 * lam) / (alpha * eps)
+        return float(-2.0 * a @ delta + coef * np.linalg.norm(a) + const)
+    assert (prm["ambiguity"], prm["tail"]) == ("per-block", "chi"), prm
+    r_xi, lam_xi = ball(cov[:3, :3], kappa)  # section 4b.1: a ball per block
+    r_v, lam_v = ball(cov[3:, 3:], kappa)
+    m1, m2 = chi3_tail_moments_closed_form(eps)
+    z_xi = a - mu_v + alpha * delta
+    rob = (2.0 * r_xi + 2.0 * tau * math.sqrt(lam_xi)) * np.linalg.norm(z_xi)
+    rob += (2.0 * r_v + 2.0 * tau * math.sqrt(lam_v)) * np.linalg.norm(delta)
+    T = (r_v**2 + 2.0 * r_v * math.sqrt(lam_v) * m1 + lam_v * m2) / alpha  # section 4b.2
+    return float(g_nom + rob + T)
+
+
+# ---------------------------------------------------------------- random scenes
+
+
+@dataclass(frozen=True)
+class Profile:
+    """How obstacles are placed for a method.
+
+    Attributes:
+        first: obstacles are placed next to capsules with index >= first (per robot).
+        gap: centre distance beyond the method's effective radius [m], uniform.
+        influence: the filter's influence_distance [m].
+        proximal_clear: capsules below ``first`` keep ``effective radius + this`` [m].
+        proximal_surface: and at least this surface distance [m].
+    """
+
+    first: dict[str, int]
+    gap: tuple[float, float]
+    influence: float = 0.3
+    proximal_clear: float = 0.0
+    proximal_surface: float = 0.0
+
+
+PROFILES: dict[str, Profile] = {
+    **{m: Profile({"panda": 2, "ur3": 2}, (0.0, 0.06)) for m in LINEAR_METHODS},
+    "drcbf-tight": Profile({"panda": 4, "ur3": 3}, (0.0, 0.1), proximal_clear=0.1),
+    # Theorem 1 needs ||delta|| > c / 2 for every pair in range, and no pair of a link that
+    # cannot move away (u = 0 is never feasible): obstacles at the hand, a wider influence
+    # distance so that pairs beyond c / 2 are in range, proximal links out of range.
+    "drcbf": Profile({"panda": 6, "ur3": 4}, (0.2, 0.4), influence=0.6, proximal_surface=0.6),
+}
+
+
+@dataclass(frozen=True)
+class Scene:
+    robot: Robot
+    q: np.ndarray
+    u_nom: np.ndarray
+    obstacles: list[Obstacle]
+
+
+def random_cov(rng: np.random.Generator) -> np.ndarray:
+    """6x6 correlated belief covariance: position std 3-20 mm, velocity std 0.01-0.05 m/s."""
+    std = np.r_[rng.uniform(0.003, 0.02, 3), rng.uniform(0.01, 0.05, 3)]
+    a = rng.normal(size=(6, 6))
+    c = a @ a.T + 2.0 * np.eye(6)
+    s = 1.0 / np.sqrt(np.diag(c))
+    return c * s[:, None] * s[None, :] * std[:, None] * std[None, :]
+
+
+def random_scene(robot: Robot, rng: np.random.Generator, method: str) -> Scene:
+    """1-4 obstacles (radius 3-8 cm) near the arm, mean velocity up to 0.3 m/s towards it,
+    and a nominal command of 0.5-2.5 rad/s driving the closest pair's link into its obstacle
+    (``u = -s J_p^T n / ||J_p^T n||`` plus noise)."""
+    prof = PROFILES[method]
+    placer = make_barrier(method)
+    first = prof.first[robot.name]
+    obstacles: list[Obstacle] = []
+    while not obstacles:
+        q = robot.random_configuration(rng)
+        kin = robot.kinematics(q)
+        sp = kin.self_pairs()
+        if len(sp) and sp.distance.min() < 0.03:
+            continue
+        n_obs = int(rng.integers(1, 5))
+        for _ in range(100):
+            if len(obstacles) == n_obs:
+                break
+            k = int(rng.integers(first, len(robot.capsules)))
+            point = kin.a[k] + rng.uniform() * (kin.b[k] - kin.a[k])
+            radius = rng.uniform(0.03, 0.08)
+            cov = random_cov(rng)
+            at_rest = Belief(np.zeros(6), cov)
+            out = unit(rng.normal(size=3))
+            R = placer.effective_radius(robot.capsules[k].radius + radius, at_rest)
+            centre = point + out * (R + rng.uniform(*prof.gap))
+            pr = kin.obstacle_pairs(centre[None], np.array([radius]), include_fixed=True)
+            R_all = np.array([placer.effective_radius(ds, at_rest) for ds in pr.d_s])
+            dist = np.linalg.norm(pr.p - centre, axis=1)
+            near = pr.capsule < first
+            if (
+                np.any(dist < R_all + prof.gap[0])
+                or np.any(dist[near] < R_all[near] + prof.proximal_clear)
+                or np.any(pr.distance[near] < prof.proximal_surface)
+            ):
+                continue
+            obstacles.append(Obstacle(np.r_[centre, -out * rng.uniform(0.0, 0.3)], cov, radius))
+    means = np.array([ob.position for ob in obstacles])
+    radii = np.array([ob.radius for ob in obstacles])
+    pr = kin.obstacle_pairs(means, radii, include_fixed=False)
+    i = int(np.argmin(pr.distance))
+    u = -unit(pr.J[i].T @ pr.normal[i]) * rng.uniform(0.5, 2.5) + rng.normal(0.0, 0.1, robot.nv)
+    return Scene(robot, q, u, obstacles)
+
+
+def make_filter(robot: Robot, method: str, **kw: Any) -> SafetyFilter:
+    return SafetyFilter(robot, method, influence_distance=PROFILES[method].influence, **kw)
+
+
+def modified_scenes(arms: dict[str, Robot], method: str, seed: int, per_robot: int, max_draws: int = 40):
+    """Scenes whose filter output is solved and differs from u_nom (the solver ran)."""
+    out = []
+    for name in ROBOTS:
+        rng = np.random.default_rng(seed)
+        filt = make_filter(arms[name], method)
+        found = 0
+        for _ in range(max_draws):
+            sc = random_scene(arms[name], rng, method)
+            res = filt.solve(sc.q, sc.u_nom, sc.obstacles)
+            if res.status == FilterStatus.SOLVED and res.solver != "passthrough":
+                out.append((sc, filt, res))
+                found += 1
+                if found == per_robot:
+                    break
+        assert found == per_robot, (name, method, found)
+    return out
+
+
+# ---------------------------------------------------------------- 1. pass-through
+
+
+def _far_obstacles(rng: np.random.Generator) -> list[Obstacle]:
+    """Obstacles 2 m from the base (beyond reach plus influence), moving towards it."""
+    out = []
+    for centre in ([2.0, 0.0, 0.5], [-1.4, 1.4, 0.3], [0.0, -2.2, 1.0]):
+        c = np.array(centre)
+        out.append(Obstacle(np.r_[c, -0.3 * unit(c)], random_cov(rng), 0.1))
+    return out
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+@pytest.mark.parametrize("method", METHODS)
+def test_feasible_command_passes_through_unchanged(arms: dict[str, Robot], name: str, method: str) -> None:
+    robot = arms[name]
+    rng = np.random.default_rng(100)
+    filt = SafetyFilter(robot, method)
+    q = robot.home
+    commands = [np.zeros(robot.nv), rng.normal(0.0, 0.1, robot.nv)]
+    # (a) far obstacles: no pair in range, every method passes the command through
+    for u_nom in commands:
+        res = filt.solve(q, u_nom, _far_obstacles(rng))
+        assert res.status == FilterStatus.SOLVED and res.solver == "passthrough"
+        assert len(res.pairs) == 0 and res.nominal_valid
+        np.testing.assert_allclose(res.u, u_nom, rtol=0, atol=1e-9)
+    # (b) a slow, well-known obstacle within range: constrained, and still passed through
+    if method != "drcbf":  # Theorem 1 forbids u = 0 whenever a pair is in range
+        ee = robot.frame_placement(q).translation
+        ahead = ee + 0.25 * unit(ee * np.array([1.0, 1.0, 0.0]))  # 25 cm beyond the hand, away from the base
+        ob = Obstacle(np.r_[ahead, 0.0, 0.0, 0.0], np.diag([1e-6] * 3 + [1e-6] * 3), 0.03)
+        for u_nom in (np.zeros(robot.nv), rng.normal(0.0, 0.02, robot.nv)):
+            res = filt.solve(q, u_nom, [ob])
+            assert len(res.pairs) > 0
+            assert max_residual(res.problem, u_nom) < 0.0  # feasible, by our own evaluation
+            assert res.status == FilterStatus.SOLVED and res.solver == "passthrough"
+            np.testing.assert_allclose(res.u, u_nom, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_filter_output_is_a_fixed_point(arms: dict[str, Robot], method: str) -> None:
+    """The output satisfies every constraint, so filtering it again returns it unchanged."""
+    for sc, filt, res in modified_scenes(arms, method, seed=200, per_robot=2):
+        again = filt.solve(sc.q, res.u, sc.obstacles)
+        assert again.status == FilterStatus.SOLVED
+        np.testing.assert_allclose(again.u, res.u, rtol=0, atol=1e-9)
+
+
+# ---------------------------------------------------------------- 2. unsafe commands
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_unsafe_command_is_changed_and_every_constraint_holds(arms: dict[str, Robot], method: str) -> None:
+    for sc, filt, res in modified_scenes(arms, method, seed=300, per_robot=3):
+        robot, fp = sc.robot, res.problem
+        P, nv = len(fp.pairs), robot.nv
+        # the nominal command violates an obstacle row; the output is changed and feasible
+        assert np.max(own_residuals(fp, sc.u_nom)["obstacle"]) > 1e-6
+        assert np.linalg.norm(res.u - sc.u_nom) > 1e-4
+        for block, r in own_residuals(fp, res.u).items():
+            assert r.size == 0 or np.max(r) <= FEAS_TOL, (block, np.max(r))
+        assert np.all(np.abs(res.u) <= robot.velocity_limit)
+        # shapes, and the result's margins are the same residuals
+        assert res.u.shape == (nv,) and fp.obstacle_constraints.c.shape == (P, nv)
+        assert res.pair_margin.shape == (P,) and res.active.shape == (P,) and res.slack.shape == (P + len(fp.self_h),)
+        np.testing.assert_allclose(res.pair_margin, -own_residuals(fp, res.u)["obstacle"], rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(res.active, res.pair_margin < 1e-6)
+        assert res.active.any()  # a changed command means some constraint binds
+        np.testing.assert_allclose(res.self_margin, fp.self_h - fp.self_G @ res.u, rtol=0, atol=1e-12)
+        assert np.all(res.slack == 0.0) and res.violated.size == 0
+        # build() assembles the same problem without solving it
+        built = filt.build(sc.q, sc.u_nom, sc.obstacles)
+        np.testing.assert_array_equal(built.obstacle_constraints.d, fp.obstacle_constraints.d)
+        np.testing.assert_array_equal(built.lb, fp.lb)
+        _check_pairs_and_constraint_data(filt, sc, fp, res.u)
+
+
+def _check_pairs_and_constraint_data(filt: SafetyFilter, sc: Scene, fp: FilterProblem, u_out: np.ndarray) -> None:
+    """Pairs: every movable capsule-obstacle pair with surface distance below the influence
+    distance, closest segment points, d_s = rho_k + rho_j (computed here). Constraint data:
+    the barrier formula per pair, at the output, the nominal command and random commands."""
+    robot = sc.robot
+    kin = robot.kinematics(sc.q)
+    expect = {}
+    for k, cap in enumerate(robot.capsules):
+        if robot.capsule_fixed[k]:
+            continue
+        a, b = kin.a[k], kin.b[k]
+        for j, ob in enumerate(sc.obstacles):
+            t = np.clip((ob.position - a) @ (b - a) / max((b - a) @ (b - a), 1e-24), 0.0, 1.0)
+            p = a + t * (b - a)
+            if np.linalg.norm(p - ob.position) - cap.radius - ob.radius < filt.influence_distance:
+                expect[(k, j)] = (p, cap.radius + ob.radius)
+    pairs = fp.pairs
+    got = list(zip(pairs.capsule.tolist(), pairs.obstacle.tolist(), strict=True))
+    assert sorted(got) == sorted(expect)
+    for i, key in enumerate(got):
+        np.testing.assert_allclose(pairs.p[i], expect[key][0], rtol=0, atol=1e-12)
+        assert pairs.d_s[i] == pytest.approx(expect[key][1], rel=1e-14)
+    rng = np.random.default_rng(7)
+    us = [u_out, sc.u_nom, np.zeros(robot.nv), *rng.normal(0.0, 1.5, (6, robot.nv))]
+    prm = filt.barrier.params
+    for u in us:
+        got_r = own_residuals(fp, u)["obstacle"]
+        ref = [
+            reference_residual(
+                filt.method, prm, pairs.p[i], pairs.J[i], pairs.d_s[i], sc.obstacles[pairs.obstacle[i]], u
+            )
+            for i in range(len(pairs))
+        ]
+        np.testing.assert_allclose(got_r, ref, rtol=1e-9, atol=1e-10)
+    m = fp.obstacle_constraints.m
+    assert (m == 0) if filt.method in LINEAR_METHODS else (m >= 3)
+
+
+# ---------------------------------------------------------------- 3. the DR guarantee
+
+
+MC_SAMPLES = 16_000
+MC_SIGMAS = 4.0
+
+
+def _pair_cvars(
+    barrier: Any,
+    u: np.ndarray,
+    fp: FilterProblem,
+    obstacles: list[Obstacle],
+    idx: np.ndarray,
+    mode: str,
+    rng: np.random.Generator,
+    gauss: np.ndarray,
+) -> list[tuple[float, float, float]]:
+    """(empirical CVaR, its standard error, G at the mean) of the true G at ``u`` for every
+    member of the ambiguity set (dro_sampling.set_members) of every pair in ``idx``."""
+    out = []
+    alpha, kappa, eps = barrier.alpha, barrier.kappa, barrier.eps
+    for i in idx:
+        ob = obstacles[fp.pairs.obstacle[i]]
+        p, J, d_s = fp.pairs.p[i], fp.pairs.J[i], float(fp.pairs.d_s[i])
+        geom = PairGeometry.single(p, J, d_s)
+        g_mean = float(barrier.G(u, geom, ob.mean[None, None, :3], ob.mean[None, None, 3:])[0, 0])
+        case = {"p": p, "J": J, "mean": ob.mean, "cov": ob.cov, "u": u}
+        for _label, dm, Sp in set_members(case, mode, kappa, alpha, rng):
+            X = ob.mean + dm + np.einsum("nj,ij->ni", gauss, psd_sqrt(Sp))
+            g = barrier.G(u, geom, X[:, None, :3], X[:, None, 3:])[:, 0]
+            cvar, se = empirical_cvar(g, eps)
+            out.append((cvar, se, g_mean))
+    return out
+
+
+@pytest.mark.parametrize(("method", "mode"), [("drcbf", "joint"), ("drcbf-tight", "per-block")])
+def test_output_satisfies_cvar_over_the_ambiguity_set(arms: dict[str, Robot], method: str, mode: str) -> None:
+    """24 scenes (12 per robot): at every active pair of every solved scene, 4 Gaussians of
+    the method's ambiguity set (adversarial along the bound's vectors, and one random W2
+    member), 16 000 samples each: empirical CVaR_{1-eps}[G] <= 0 + 4 standard errors.
+
+    MC tolerance: the standard error comes from the CVaR estimator's influence function
+    (``empirical_cvar``); 4 se with a fixed seed keeps an exactly tight bound from failing
+    by chance over the few hundred comparisons. Teeth: the nominal filter's output on the
+    same scenes fails the same check (empirical CVaR > 4 se) in some scenes.
+    """
+    rng = np.random.default_rng(400 if method == "drcbf" else 401)
+    gauss = rng.normal(size=(MC_SAMPLES, 6))
+    n_scenes = n_solved = n_with_active = n_checks = 0
+    nominal_fails = 0
+    for name in ROBOTS:
+        robot = arms[name]
+        filt = make_filter(robot, method)
+        nominal = SafetyFilter(robot, "nominal", influence_distance=PROFILES[method].influence)
+        for _ in range(12):
+            sc = random_scene(robot, rng, method)
+            n_scenes += 1
+            res = filt.solve(sc.q, sc.u_nom, sc.obstacles)
+            if res.status != FilterStatus.SOLVED:
+                continue
+            n_solved += 1
+            active = np.nonzero(res.active)[0]
+            n_with_active += active.size > 0
+            for cvar, se, _g in _pair_cvars(filt.barrier, res.u, res.problem, sc.obstacles, active, mode, rng, gauss):
+                assert cvar <= MC_SIGMAS * se + 1e-12, (name, method, cvar, se)
+                n_checks += 1
+            # the nominal CBF's output, checked against the same set at every pair in range
+            nom = nominal.solve(sc.q, sc.u_nom, sc.obstacles)
+            assert nom.status == FilterStatus.SOLVED
+            idx = np.arange(len(nom.pairs))
+            checks = _pair_cvars(filt.barrier, nom.u, nom.problem, sc.obstacles, idx, mode, rng, gauss)
+            nominal_fails += any(cvar > MC_SIGMAS * se for cvar, se, _g in checks)
+    assert n_scenes == 24
+    assert n_solved >= 15, n_solved
+    assert n_with_active >= 10, n_with_active
+    assert n_checks >= 4 * 20, n_checks
+    assert nominal_fails >= 5, nominal_fails
+
+
+# ---------------------------------------------------------------- 4. solver agreement
+
+
+@pytest.mark.parametrize("method", CONE_METHODS)
+def test_cutting_planes_agree_with_clarabel(arms: dict[str, Robot], method: str) -> None:
+    """>= 30 feasible scenes where the fast path ran: same u as Clarabel to 1e-5."""
+    agreed = 0
+    for name in ROBOTS:
+        robot = arms[name]
+        rng = np.random.default_rng(500)
+        fast = make_filter(robot, method)
+        ref = make_filter(robot, method, solver="clarabel")
+        for _ in range(60):
+            sc = random_scene(robot, rng, method)
+            a = fast.solve(sc.q, sc.u_nom, sc.obstacles)
+            if a.status != FilterStatus.SOLVED or a.solver != "cuts":
+                continue
+            b = ref.solve(sc.q, sc.u_nom, sc.obstacles)
+            assert b.status == FilterStatus.SOLVED and b.solver == "clarabel"
+            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-5)
+            assert max_residual(a.problem, a.u) <= 1e-9  # cones tightened by tol: exact
+            assert max_residual(b.problem, b.u) <= FEAS_TOL
+            agreed += 1
+            if agreed == (15 if name == "panda" else 30):
+                break
+    assert agreed == 30, agreed
+
+
+@pytest.mark.parametrize("method", LINEAR_METHODS)
+def test_daqp_agrees_with_proxqp_and_clarabel(arms: dict[str, Robot], method: str) -> None:
+    agreed = 0
+    for name in ROBOTS:
+        robot = arms[name]
+        rng = np.random.default_rng(510)
+        filters = {s: make_filter(robot, method, solver=s) for s in ("proxqp", "clarabel")}
+        default = make_filter(robot, method)
+        for _ in range(60):
+            sc = random_scene(robot, rng, method)
+            a = default.solve(sc.q, sc.u_nom, sc.obstacles)
+            if a.status != FilterStatus.SOLVED or a.solver != "daqp":
+                continue
+            for s, f in filters.items():
+                b = f.solve(sc.q, sc.u_nom, sc.obstacles)
+                assert b.status == FilterStatus.SOLVED and b.solver == s
+                np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-5, err_msg=s)
+            assert max_residual(a.problem, a.u) <= FEAS_TOL
+            agreed += 1
+            if agreed == (15 if name == "panda" else 30):
+                break
+    assert agreed == 30, agreed
+
+
+# ---------------------------------------------------------------- 5. infeasible scenes
+
+COV = np.diag([1e-4] * 3 + [1e-3] * 3)
+
+
+def infeasible_scene(robot: Robot, kind: str) -> tuple[np.ndarray, np.ndarray, list[Obstacle]]:
+    q = robot.home.copy()
+    kin = robot.kinematics(q)
+    ee = robot.frame_placement(q).translation
+    zero = np.zeros(robot.nv)
+    if kind == "centre-inside-capsule":
+        k = len(robot.capsules) // 2
+        mid = 0.5 * (kin.a[k] + kin.b[k])
+        return q, zero, [Obstacle(np.r_[mid, 0.0, 0.0, 0.0], COV, 0.05)]
+    if kind == "encloses-end-effector":
+        return q, zero, [Obstacle(np.r_[ee, 0.0, 0.0, 0.0], COV, 0.2)]
+    if kind == "outside-limits":
+        # a joint past its limit: the box forces it back, which drives the hand into an
+        # obstacle 2 mm away that approaches at 2 m/s
+        j, value = {"panda": (3, 0.1), "ur3": (2, 3.3)}[robot.name]
+        q[j] = value
+        kin = robot.kinematics(q)
+        k = len(robot.capsules) - 2
+        p = 0.5 * (kin.a[k] + kin.b[k])
+        J = kin.point_jacobians(p[None], np.array([k]))[0]
+        towards = -unit(J[:, j])  # where the forced motion u_j < 0 moves p
+        centre = p + towards * (robot.capsules[k].radius + 0.05 + 0.002)
+        return q, zero, [Obstacle(np.r_[centre, -2.0 * towards], COV, 0.05)]
+    if kind == "twenty-obstacles":
+        rng = np.random.default_rng(3)
+        obs = []
+        for _ in range(20):
+            k = int(rng.integers(1, len(robot.capsules)))
+            point = kin.a[k] + rng.uniform() * (kin.b[k] - kin.a[k])
+            out = unit(rng.normal(size=3))
+            centre = point + out * (robot.capsules[k].radius + 0.05 + rng.uniform(0.0, 0.1))
+            obs.append(Obstacle(np.r_[centre, -0.3 * out], COV, 0.05))
+        return q, rng.normal(0.0, 1.0, robot.nv), obs
+    assert kind == "huge-covariance"
+    return q, np.ones(robot.nv), [Obstacle(np.r_[ee + np.array([0.0, 0.0, 0.25]), 0.0, 0.0, -0.2], np.eye(6), 0.05)]
+
+
+INFEASIBLE_KINDS = [
+    "centre-inside-capsule",
+    "encloses-end-effector",
+    "outside-limits",
+    "twenty-obstacles",
+    "huge-covariance",
+]
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+@pytest.mark.parametrize("kind", INFEASIBLE_KINDS)
+def test_infeasible_scenes_give_a_bounded_command(arms: dict[str, Robot], name: str, kind: str) -> None:
+    robot = arms[name]
+    q, u_nom, obstacles = infeasible_scene(robot, kind)
+    clarabel = make_solver("clarabel")
+    for method in METHODS:
+        res = SafetyFilter(robot, method).solve(q, u_nom, obstacles)
+        fp = res.problem
+        assert res.u.shape == (robot.nv,) and np.all(np.isfinite(res.u))
+        assert np.all(fp.lb <= res.u) and np.all(res.u <= fp.ub)
+        assert np.all(np.abs(res.u) <= robot.velocity_limit)
+        hard = clarabel.solve(fp.problem)  # independent verdict on the hard problem
+        if kind != "huge-covariance" or method in ("dr-radius", "drcbf", "drcbf-tight"):
+            assert not hard.found, (method, hard.status)
+        if hard.found:
+            assert res.status == FilterStatus.SOLVED, method
+            assert max_residual(fp, res.u) <= FEAS_TOL
+            continue
+        assert res.status in (FilterStatus.RELAXED, FilterStatus.FALLBACK), method
+        if res.status == FilterStatus.FALLBACK:
+            np.testing.assert_array_equal(res.u, np.clip(np.zeros(robot.nv), fp.lb, fp.ub))
+            continue
+        P, S = len(fp.pairs), len(fp.self_h)
+        assert res.violated.size > 0 and np.all((res.violated >= 0) & (res.violated < P))
+        assert res.slack.shape == (P + S,) and np.all(res.slack >= 0.0)
+        np.testing.assert_array_equal(res.violated, np.nonzero(res.slack[:P] > 1e-9)[0])
+        # each constraint holds up to its own slack (the relaxed problem was solved)
+        r = own_residuals(fp, res.u)
+        assert np.all(r["obstacle"] <= res.slack[:P] + 1e-6), method
+        assert np.all(r["self"] <= res.slack[P:] + 1e-6), method
+    if kind == "outside-limits":
+        j = {"panda": 3, "ur3": 2}[robot.name]
+        fp = SafetyFilter(robot, "nominal").build(q, u_nom, obstacles)
+        assert fp.ub[j] < 0.0  # the position-limit CBF points back inside
+
+
+# ---------------------------------------------------------------- 6. bad input
+
+
+def test_bad_inputs_raise_clear_errors(ur3: Robot) -> None:
+    q = ur3.home
+    ee = ur3.frame_placement(q).translation
+    ob = Obstacle(np.r_[ee + np.array([0.0, 0.0, -0.15]), 0.0, 0.0, 0.1], COV, 0.05)
+    filt = SafetyFilter(ur3)
+    with pytest.raises(ShapeError, match=r"u_nom must have shape \(6,\), got \(5,\)"):
+        filt.solve(q, np.zeros(5), [ob])
+    with pytest.raises(ShapeError, match=r"u_nom must have shape \(6,\), got \(6, 1\)"):
+        filt.solve(q, np.zeros((6, 1)), [ob])
+    with pytest.raises(ShapeError, match=r"q \(joint configuration\) must have shape \(6,\), got \(5,\)"):
+        filt.solve(q[:5], np.zeros(6), [ob])
+    with pytest.raises(NonFiniteError, match=r"q \(joint configuration\) must be finite"):
+        filt.solve(np.r_[q[:5], np.nan], np.zeros(6), [ob])
+    with pytest.raises(ParameterError, match=r"obstacles\[1\] must be a wbsafe.Obstacle, got str"):
+        filt.solve(q, np.zeros(6), [ob, "ball"])  # type: ignore[list-item]
+    with pytest.raises(
+        ParameterError,
+        match=r"unknown method 'cbf'; expected one of \['dr-radius', 'drcbf', 'drcbf-tight', 'fixed-margin', "
+        r"'nominal'\]",
+    ):
+        SafetyFilter(ur3, "cbf")
+    with pytest.raises(CovarianceError, match="positive semi-definite; smallest eigenvalue is -1"):
+        Obstacle(np.zeros(6), np.diag([1.0, -1.0, 1.0, 1.0, 1.0, 1.0]), 0.1)
+    with pytest.raises(CovarianceError, match="must be symmetric"):
+        Obstacle(np.zeros(6), np.triu(np.ones((6, 6))), 0.1)
+    with pytest.raises(ShapeError, match=r"mean must have shape \(6,\)"):
+        Obstacle(np.zeros(5), np.eye(6), 0.1)
+    with pytest.raises(NonFiniteError, match="mean must be finite"):
+        Obstacle(np.r_[np.nan, 0, 0, 0, 0, 0], np.eye(6), 0.1)
+    for bad in (-0.1, 0.0, float("nan"), float("inf")):
+        with pytest.raises(ParameterError, match=r"Obstacle radius must be a positive length \[m\]; got"):
+            Obstacle(np.zeros(6), np.eye(6), bad)
+    with pytest.raises(ParameterError, match=r"radius must be a positive length \[m\]; got -1"):
+        Obstacle.known([0.0, 0.0, 0.0], -1)
+    with pytest.raises(ParameterError, match=r"weights must be positive; got"):
+        SafetyFilter(ur3, weights=np.r_[1.0, 1.0, 1.0, 1.0, 1.0, 0.0])
+    with pytest.raises(ParameterError, match=r"weights must be positive; got"):
+        SafetyFilter(ur3, weights=-np.ones(6))
+    with pytest.raises(ShapeError, match=r"weights must have shape \(6,\), got \(5,\)"):
+        SafetyFilter(ur3, weights=np.ones(5))
+    with pytest.raises(ParameterError, match=r"weights must be None, an \(nv,\) array or 'inertia'; got 'mass'"):
+        SafetyFilter(ur3, weights="mass")
+    with pytest.raises(ParameterError, match=r"SafetyFilter influence_distance must be in \(0, inf\) \[m\]; got 0"):
+        SafetyFilter(ur3, influence_distance=0)
+    with pytest.raises(ParameterError, match=r"DrcbfTightBarrier eps must be in \(0, 1\); got 1.5"):
+        SafetyFilter(ur3, eps=1.5)
+    # every error is a WbsafeError
+    with pytest.raises(WbsafeError):
+        SafetyFilter(ur3, alpha=-1.0)
+
+
+def test_nonfinite_nominal_is_replaced_by_a_brake(ur3: Robot) -> None:
+    q = ur3.home
+    ee = ur3.frame_placement(q).translation
+    ob = Obstacle(np.r_[ee + np.array([0.0, 0.0, -0.15]), 0.0, 0.0, 0.1], COV, 0.05)
+    for method in METHODS:
+        filt = SafetyFilter(ur3, method)
+        brake = filt.solve(q, np.zeros(6), [ob])
+        assert brake.nominal_valid
+        for bad in (np.full(6, np.nan), np.r_[1.0, np.inf, 0.0, 0.0, 0.0, 0.0]):
+            res = filt.solve(q, bad, [ob])
+            assert res.nominal_valid is False
+            assert np.all(np.isfinite(res.u)) and res.status == brake.status
+            np.testing.assert_array_equal(res.problem.u_nom, np.zeros(6))
+            np.testing.assert_allclose(res.u, brake.u, rtol=0, atol=1e-12)
+
+
+def test_solver_choice(ur3: Robot) -> None:
+    q = ur3.home
+    ee = ur3.frame_placement(q).translation
+    ob = Obstacle(np.r_[ee + np.array([0.0, 0.0, -0.15]), 0.0, 0.0, 0.1], COV, 0.05)
+    fp = SafetyFilter(ur3, "nominal").build(q, np.zeros(6), [ob])
+    i = int(np.argmin(fp.pairs.distance))
+    u_nom = -2.0 * unit(fp.pairs.J[i].T @ fp.pairs.normal[i])  # into the obstacle
+    # defaults: cuts for cone methods, daqp for linear ones; names can be forced
+    for method, default in (("drcbf-tight", "cuts"), ("drcbf", "cuts"), ("nominal", "daqp"), ("dr-radius", "daqp")):
+        res = SafetyFilter(ur3, method).solve(q, u_nom, [ob])
+        assert res.solver == default, method
+    for method, forced in (
+        ("drcbf-tight", "clarabel"),
+        ("nominal", "proxqp"),
+        ("nominal", "clarabel"),
+        ("nominal", "cuts"),
+    ):
+        res = SafetyFilter(ur3, method, solver=forced).solve(q, u_nom, [ob])
+        assert res.solver == forced and res.status == FilterStatus.SOLVED, (method, forced)
+    with pytest.raises(ParameterError, match=r"unknown solver 'gurobi'; expected one of \['cuts', 'clarabel'"):
+        SafetyFilter(ur3, solver="gurobi").solve(q, u_nom, [ob])
+    for linear_only in ("daqp", "proxqp"):
+        with pytest.raises(
+            ParameterError, match=rf"solver '{linear_only}' cannot handle the cones of method 'drcbf-tight'"
+        ):
+            SafetyFilter(ur3, "drcbf-tight", solver=linear_only).solve(q, u_nom, [ob])
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="library bug: SafetyFilter accepts an unknown solver name at construction and fails "
+    "only at the first step that needs a solver (never, if every step passes through)",
+)
+def test_unknown_solver_is_rejected_at_construction(ur3: Robot) -> None:
+    with pytest.raises(ParameterError, match=r"unknown solver 'gurobi'"):
+        SafetyFilter(ur3, solver="gurobi")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="library bug: barrier_options keys that the barrier does not accept are dropped "
+    "silently (a misspelt 'ambiguty' leaves the per-block default in force)",
+)
+def test_misspelt_barrier_option_is_rejected(ur3: Robot) -> None:
+    with pytest.raises(ParameterError, match="ambiguty"):
+        SafetyFilter(ur3, "drcbf-tight", barrier_options={"ambiguty": "joint"})
+
+
+# ---------------------------------------------------------------- 7. weights
+
+
+def _objective(W: np.ndarray, u: np.ndarray, u_nom: np.ndarray) -> float:
+    e = u - u_nom
+    return float(e @ W @ e)
+
+
+@pytest.mark.parametrize("method", ["nominal", "drcbf-tight"])
+def test_weights_change_the_optimum_not_the_constraints(arms: dict[str, Robot], method: str) -> None:
+    for sc, _filt, res_I in modified_scenes(arms, method, seed=700, per_robot=3):
+        robot = sc.robot
+        M = pin.crba(robot.model, robot.data, sc.q)
+        M = np.triu(M) + np.triu(M, 1).T
+        diag = np.linspace(1.0, 5.0, robot.nv)
+        for weights, W_expect in (("inertia", M / np.mean(np.diag(M))), (diag, np.diag(diag))):
+            fW = make_filter(robot, method, weights=weights)
+            res_W = fW.solve(sc.q, sc.u_nom, sc.obstacles)
+            fp = res_W.problem
+            assert res_W.status == FilterStatus.SOLVED
+            np.testing.assert_allclose(fp.W, W_expect, rtol=1e-6, atol=1e-8)
+            np.testing.assert_array_equal(fp.obstacle_constraints.d, res_I.problem.obstacle_constraints.d)
+            assert max_residual(fp, res_W.u) <= FEAS_TOL
+            assert np.linalg.norm(res_W.u - res_I.u) > 1e-3
+            # each output is optimal for its own weight
+            W = fp.W
+            assert _objective(W, res_W.u, sc.u_nom) <= _objective(W, res_I.u, sc.u_nom) + 1e-9
+            eye = np.eye(robot.nv)
+            assert _objective(eye, res_I.u, sc.u_nom) <= _objective(eye, res_W.u, sc.u_nom) + 1e-9
+            # and an independent solver finds the same weighted optimum
+            ref = make_filter(robot, method, weights=weights, solver="clarabel").solve(sc.q, sc.u_nom, sc.obstacles)
+            np.testing.assert_allclose(res_W.u, ref.u, rtol=0, atol=1e-5)
+
+
+# ---------------------------------------------------------------- 8. timings
+
+
+def test_timings_are_complete_and_consistent(ur3: Robot) -> None:
+    q = ur3.home
+    ee = ur3.frame_placement(q).translation
+    near = Obstacle(np.r_[ee + np.array([0.0, 0.0, -0.15]), 0.0, 0.0, 0.1], COV, 0.05)
+    cases = [
+        (SafetyFilter(ur3, "nominal"), np.zeros(6), [], "passthrough"),
+        (SafetyFilter(ur3, "drcbf-tight"), np.zeros(6), [near], "cuts"),
+        (SafetyFilter(ur3, "nominal"), np.zeros(6), [Obstacle(np.r_[ee, 0, 0, 0], COV, 0.2)], "daqp"),
+    ]
+    for filt, u_nom, obs, solver in cases:
+        res: FilterResult = filt.solve(q, u_nom, obs)
+        assert res.solver == solver
+        t = res.timings
+        assert set(t) == {"kinematics", "geometry", "assembly", "solve", "total"}
+        assert all(math.isfinite(v) and v >= 0.0 for v in t.values())
+        parts = t["kinematics"] + t["geometry"] + t["assembly"] + t["solve"]
+        assert t["total"] >= parts - 1e-9
+        assert t["total"] < 5.0
+        assert set(res.problem.timings) >= {"kinematics", "geometry", "assembly"}
+
+
+# ---------------------------------------------------------------- 9. self-collision
+
+
+def _self_distance(robot: Robot, q: np.ndarray, pair: tuple[int, int]) -> float:
+    sp = robot.kinematics(q).self_pairs()
+    k = [i for i, pr in enumerate(sp.pair.tolist()) if tuple(pr) == pair]
+    assert len(k) == 1
+    return float(sp.distance[k[0]])
+
+
+def test_self_collision_rows_stop_the_hand_folding_into_the_base(panda: Robot) -> None:
+    """Arm folded so the hand is 2-8 cm from link0/link1; u_nom drives them together."""
+    rng = np.random.default_rng(0)
+    hand = next(i for i, c in enumerate(panda.capsules) if c.link == "panda_hand")
+    for _ in range(3000):
+        q = panda.random_configuration(rng)
+        sp = panda.kinematics(q).self_pairs()
+        if sp.distance.min() < 0.01:
+            continue
+        hits = [
+            i for i, (a, b) in enumerate(sp.pair.tolist()) if a in (0, 1) and b == hand and 0.02 < sp.distance[i] < 0.08
+        ]
+        if hits:
+            break
+    else:
+        pytest.fail("no folded configuration found")
+    pair = tuple(sp.pair[hits[0]].tolist())
+    d0 = float(sp.distance[hits[0]])
+    u_nom = -1.5 * unit(sp.gradient[hits[0]])  # steepest approach of the two capsules
+    filt = SafetyFilter(panda, "nominal")
+    res = filt.solve(q, u_nom, [])
+    fp = res.problem
+    assert res.status == FilterStatus.SOLVED and len(fp.self_h) >= 1
+    assert np.max(own_residuals(fp, u_nom)["self"]) > 1e-3  # the nominal command breaks a row
+    assert np.linalg.norm(res.u - u_nom) > 1e-2
+    assert np.all(res.self_margin >= -FEAS_TOL)
+    np.testing.assert_allclose(res.self_margin, fp.self_h - fp.self_G @ res.u, rtol=0, atol=1e-12)
+    assert max_residual(fp, res.u) <= FEAS_TOL
+    # the rate of the true capsule distance (finite differences) obeys the CBF
+    # d_dot >= -alpha_s (d - margin_s) at the output and breaks it at the nominal command
+    h = 1e-6
+    bound = -filt.self_alpha * (d0 - filt.self_margin)
+    rate_out = (_self_distance(panda, q + h * res.u, pair) - d0) / h
+    rate_nom = (_self_distance(panda, q + h * u_nom, pair) - d0) / h
+    assert rate_out >= bound - 1e-4
+    assert rate_nom < bound - 0.1
+    # without self-collision rows the same command passes through
+    free = SafetyFilter(panda, "nominal", self_collision=False).solve(q, u_nom, [])
+    assert free.solver == "passthrough" and len(free.problem.self_h) == 0
+    np.testing.assert_allclose(free.u, u_nom, rtol=0, atol=1e-12)
