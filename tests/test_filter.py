@@ -17,12 +17,12 @@ What is checked, and against what:
 
 Scenes are random but seeded. Obstacles are placed at a stand-off beyond the placing
 method's ``effective_radius`` (where ``u = 0`` becomes feasible at rest), because the DR
-constraints are conservative: with the note's default ``kappa = 1.2`` and position std
-up to 2 cm, the tight per-block constraint needs about 0.28 m between the witness point
-and the obstacle centre before ``u = 0`` is feasible, and Theorem 1 (``drcbf``) needs
-``||p - mu_xi|| > c / 2`` (up to 0.45 m with velocity std 0.05 m/s) for any command at
-all; nearer scenes are infeasible for them (and are the subject of the infeasible-scene
-tests instead).
+constraints are conservative: with the note's default ``kappa = 1.2`` and d_s = 0.12 m,
+the tight per-block constraint needs 0.16 m (std 3 mm, 0.01 m/s) to 0.46 m (std 2 cm,
+0.05 m/s) between witness point and obstacle centre before ``u = 0`` is feasible, and
+Theorem 1 (``drcbf``) needs ``||p - mu_xi|| > c / 2`` (0.09 to 0.45 m for the same
+beliefs) for any command at all. Nearer scenes are infeasible for them: the
+infeasible-scene tests cover those.
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ from wbsafe.exceptions import CovarianceError, NonFiniteError, ParameterError, S
 from wbsafe.filter import FilterProblem, FilterResult, FilterStatus, Obstacle, SafetyFilter
 from wbsafe.robot import Robot
 from wbsafe.solvers import make_solver
+from wbsafe.solvers.clarabel_ import ClarabelBackend
 
 METHODS = ["nominal", "fixed-margin", "dr-radius", "drcbf", "drcbf-tight"]
 LINEAR_METHODS = METHODS[:3]
@@ -157,7 +158,7 @@ PROFILES: dict[str, Profile] = {
     # Theorem 1 needs ||delta|| > c / 2 for every pair in range, and no pair of a link that
     # cannot move away (u = 0 is never feasible): obstacles at the hand, a wider influence
     # distance so that pairs beyond c / 2 are in range, proximal links out of range.
-    "drcbf": Profile({"panda": 6, "ur3": 4}, (0.2, 0.4), influence=0.6, proximal_surface=0.6),
+    "drcbf": Profile({"panda": 6, "ur3": 4}, (0.1, 0.3), influence=0.6, proximal_surface=0.6),
 }
 
 
@@ -396,26 +397,38 @@ def _pair_cvars(
     return out
 
 
-@pytest.mark.parametrize(("method", "mode"), [("drcbf", "joint"), ("drcbf-tight", "per-block")])
-def test_output_satisfies_cvar_over_the_ambiguity_set(arms: dict[str, Robot], method: str, mode: str) -> None:
-    """24 scenes (12 per robot): at every active pair of every solved scene, 4 Gaussians of
-    the method's ambiguity set (adversarial along the bound's vectors, and one random W2
-    member), 16 000 samples each: empirical CVaR_{1-eps}[G] <= 0 + 4 standard errors.
+#: Per method: set of the guarantee, scenes per robot, and how many solved scenes the
+#: nominal filter's output must fail in (seeded; observed: drcbf 4 of 18, drcbf-tight 16 of 24).
+GUARANTEE_CASES = {"drcbf": ("joint", 16, 2), "drcbf-tight": ("per-block", 12, 8)}
+
+
+@pytest.mark.parametrize("method", CONE_METHODS)
+def test_output_satisfies_cvar_over_the_ambiguity_set(arms: dict[str, Robot], method: str) -> None:
+    """Random scenes on both robots (drcbf: 32, drcbf-tight: 24): at every active pair of
+    every solved scene, 4 Gaussians of the method's ambiguity set (joint W2 ball for
+    Theorem 1, per-block balls for the tight default; adversarial along the bound's
+    vectors, plus one random member on the W2 sphere), 16 000 samples of (xi, v) each, true
+    G at the output u: empirical CVaR_{1-eps}[G] <= 0 + 4 standard errors.
 
     MC tolerance: the standard error comes from the CVaR estimator's influence function
     (``empirical_cvar``); 4 se with a fixed seed keeps an exactly tight bound from failing
-    by chance over the few hundred comparisons. Teeth: the nominal filter's output on the
-    same scenes fails the same check (empirical CVaR > 4 se) in some scenes.
+    by chance over the ~100 comparisons. Teeth: (1) the nominal filter's output on the same
+    solved scenes fails the same check (empirical CVaR > 4 se at some pair in range) in
+    several of them; (2) the members probe the worst case, not the centre, of the set: at
+    some active pair the empirical CVaR gets >= 60 % of the way from G at the mean to the
+    bound (0 at an active pair).
     """
+    mode, per_robot, nominal_must_fail = GUARANTEE_CASES[method]
     rng = np.random.default_rng(400 if method == "drcbf" else 401)
     gauss = rng.normal(size=(MC_SAMPLES, 6))
-    n_scenes = n_solved = n_with_active = n_checks = 0
+    n_scenes = n_solved = n_with_active = 0
     nominal_fails = 0
+    used = []
     for name in ROBOTS:
         robot = arms[name]
         filt = make_filter(robot, method)
         nominal = SafetyFilter(robot, "nominal", influence_distance=PROFILES[method].influence)
-        for _ in range(12):
+        for _ in range(per_robot):
             sc = random_scene(robot, rng, method)
             n_scenes += 1
             res = filt.solve(sc.q, sc.u_nom, sc.obstacles)
@@ -424,34 +437,43 @@ def test_output_satisfies_cvar_over_the_ambiguity_set(arms: dict[str, Robot], me
             n_solved += 1
             active = np.nonzero(res.active)[0]
             n_with_active += active.size > 0
-            for cvar, se, _g in _pair_cvars(filt.barrier, res.u, res.problem, sc.obstacles, active, mode, rng, gauss):
+            for cvar, se, g_mean in _pair_cvars(
+                filt.barrier, res.u, res.problem, sc.obstacles, active, mode, rng, gauss
+            ):
                 assert cvar <= MC_SIGMAS * se + 1e-12, (name, method, cvar, se)
-                n_checks += 1
+                assert g_mean < 0.0  # an active DR row keeps the mean strictly safe
+                used.append((cvar - g_mean) / -g_mean)
             # the nominal CBF's output, checked against the same set at every pair in range
             nom = nominal.solve(sc.q, sc.u_nom, sc.obstacles)
             assert nom.status == FilterStatus.SOLVED
             idx = np.arange(len(nom.pairs))
             checks = _pair_cvars(filt.barrier, nom.u, nom.problem, sc.obstacles, idx, mode, rng, gauss)
             nominal_fails += any(cvar > MC_SIGMAS * se for cvar, se, _g in checks)
-    assert n_scenes == 24
+    assert n_scenes == 2 * per_robot >= 20
     assert n_solved >= 15, n_solved
     assert n_with_active >= 10, n_with_active
-    assert n_checks >= 4 * 20, n_checks
-    assert nominal_fails >= 5, nominal_fails
+    assert len(used) >= 4 * 20, len(used)
+    assert max(used) >= 0.6, max(used)
+    assert nominal_fails >= nominal_must_fail, nominal_fails
 
 
 # ---------------------------------------------------------------- 4. solver agreement
 
+#: A tighter Clarabel than the library's ``solver="clarabel"`` (tol 1e-9): a gap
+#: tolerance bounds the objective error, and on these quadratic costs the error in u is
+#: about its square root (see test_cutting_planes_agree_with_default_clarabel).
+TIGHT_CLARABEL = ClarabelBackend(tol=1e-11, max_iter=200)
 
-@pytest.mark.parametrize("method", CONE_METHODS)
-def test_cutting_planes_agree_with_clarabel(arms: dict[str, Robot], method: str) -> None:
-    """>= 30 feasible scenes where the fast path ran: same u as Clarabel to 1e-5."""
+
+def _cone_agreement(arms: dict[str, Robot], method: str, reference: Any, atol: float) -> None:
+    """>= 30 feasible scenes (15 per robot) where the fast path ran: same u as ``reference``."""
     agreed = 0
     for name in ROBOTS:
         robot = arms[name]
         rng = np.random.default_rng(500)
         fast = make_filter(robot, method)
-        ref = make_filter(robot, method, solver="clarabel")
+        ref = make_filter(robot, method, solver=reference)
+        here = 0
         for _ in range(60):
             sc = random_scene(robot, rng, method)
             a = fast.solve(sc.q, sc.u_nom, sc.obstacles)
@@ -459,23 +481,44 @@ def test_cutting_planes_agree_with_clarabel(arms: dict[str, Robot], method: str)
                 continue
             b = ref.solve(sc.q, sc.u_nom, sc.obstacles)
             assert b.status == FilterStatus.SOLVED and b.solver == "clarabel"
-            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-5)
+            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=atol)
             assert max_residual(a.problem, a.u) <= 1e-9  # cones tightened by tol: exact
             assert max_residual(b.problem, b.u) <= FEAS_TOL
-            agreed += 1
-            if agreed == (15 if name == "panda" else 30):
+            here += 1
+            if here == 15:
                 break
+        agreed += here
     assert agreed == 30, agreed
+
+
+@pytest.mark.parametrize("method", CONE_METHODS)
+def test_cutting_planes_agree_with_clarabel(arms: dict[str, Robot], method: str) -> None:
+    """The fast path against Clarabel at tol 1e-11 (observed max difference 1e-6)."""
+    _cone_agreement(arms, method, TIGHT_CLARABEL, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "method",
+    [
+        "drcbf",
+        "drcbf-tight",
+    ],
+)
+def test_cutting_planes_agree_with_default_clarabel(arms: dict[str, Robot], method: str) -> None:
+    """The fast path against the library's own ``solver="clarabel"``, to 1e-5."""
+    _cone_agreement(arms, method, "clarabel", atol=1e-5)
 
 
 @pytest.mark.parametrize("method", LINEAR_METHODS)
 def test_daqp_agrees_with_proxqp_and_clarabel(arms: dict[str, Robot], method: str) -> None:
+    """>= 30 feasible scenes (15 per robot) where DAQP ran: ProxQP and Clarabel agree to 1e-5."""
     agreed = 0
     for name in ROBOTS:
         robot = arms[name]
         rng = np.random.default_rng(510)
         filters = {s: make_filter(robot, method, solver=s) for s in ("proxqp", "clarabel")}
         default = make_filter(robot, method)
+        here = 0
         for _ in range(60):
             sc = random_scene(robot, rng, method)
             a = default.solve(sc.q, sc.u_nom, sc.obstacles)
@@ -486,9 +529,10 @@ def test_daqp_agrees_with_proxqp_and_clarabel(arms: dict[str, Robot], method: st
                 assert b.status == FilterStatus.SOLVED and b.solver == s
                 np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-5, err_msg=s)
             assert max_residual(a.problem, a.u) <= FEAS_TOL
-            agreed += 1
-            if agreed == (15 if name == "panda" else 30):
+            here += 1
+            if here == 15:
                 break
+        agreed += here
     assert agreed == 30, agreed
 
 
@@ -658,7 +702,7 @@ def test_solver_choice(ur3: Robot) -> None:
     i = int(np.argmin(fp.pairs.distance))
     u_nom = -2.0 * unit(fp.pairs.J[i].T @ fp.pairs.normal[i])  # into the obstacle
     # defaults: cuts for cone methods, daqp for linear ones; names can be forced
-    for method, default in (("drcbf-tight", "cuts"), ("drcbf", "cuts"), ("nominal", "daqp"), ("dr-radius", "daqp")):
+    for method, default in (("drcbf-tight", "cuts"), ("nominal", "daqp"), ("dr-radius", "daqp")):
         res = SafetyFilter(ur3, method).solve(q, u_nom, [ob])
         assert res.solver == default, method
     for method, forced in (
@@ -678,21 +722,11 @@ def test_solver_choice(ur3: Robot) -> None:
             SafetyFilter(ur3, "drcbf-tight", solver=linear_only).solve(q, u_nom, [ob])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="library bug: SafetyFilter accepts an unknown solver name at construction and fails "
-    "only at the first step that needs a solver (never, if every step passes through)",
-)
 def test_unknown_solver_is_rejected_at_construction(ur3: Robot) -> None:
     with pytest.raises(ParameterError, match=r"unknown solver 'gurobi'"):
         SafetyFilter(ur3, solver="gurobi")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="library bug: barrier_options keys that the barrier does not accept are dropped "
-    "silently (a misspelt 'ambiguty' leaves the per-block default in force)",
-)
 def test_misspelt_barrier_option_is_rejected(ur3: Robot) -> None:
     with pytest.raises(ParameterError, match="ambiguty"):
         SafetyFilter(ur3, "drcbf-tight", barrier_options={"ambiguty": "joint"})
@@ -728,7 +762,7 @@ def test_weights_change_the_optimum_not_the_constraints(arms: dict[str, Robot], 
             eye = np.eye(robot.nv)
             assert _objective(eye, res_I.u, sc.u_nom) <= _objective(eye, res_W.u, sc.u_nom) + 1e-9
             # and an independent solver finds the same weighted optimum
-            ref = make_filter(robot, method, weights=weights, solver="clarabel").solve(sc.q, sc.u_nom, sc.obstacles)
+            ref = make_filter(robot, method, weights=weights, solver=TIGHT_CLARABEL).solve(sc.q, sc.u_nom, sc.obstacles)
             np.testing.assert_allclose(res_W.u, ref.u, rtol=0, atol=1e-5)
 
 

@@ -125,7 +125,7 @@ def _u_sequence(method: str) -> bytes:
 def test_bit_identical_commands_across_runs_and_processes(method):
     here = _u_sequence(method)
     assert here == _u_sequence(method)
-    code = ("import sys; sys.path.insert(0, %r); import test_reliability as t; "
-            "sys.stdout.write(t._u_sequence(%r).hex())") % (os.path.dirname(__file__), method)
+    code = (f"import sys; sys.path.insert(0, {os.path.dirname(__file__)!r}); import test_reliability as t; "
+            f"sys.stdout.write(t._u_sequence({method!r}).hex())")
     other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
     assert bytes.fromhex(other.stdout) == here

@@ -298,8 +298,7 @@ class SafetyFilter:
         self.method = method
         given = {"alpha": alpha, "eps": eps, "kappa": kappa, "margin": margin}
         params: dict[str, Any] = {**DEFAULTS, **{k: v for k, v in given.items() if v is not None}}
-        params.update(barrier_options or {})
-        self.barrier: Barrier = self._make_barrier(method, params)
+        self.barrier: Barrier = self._make_barrier(method, params, dict(barrier_options or {}))
         self.alpha = float(self.barrier.alpha)
         owner = "SafetyFilter"
         self.influence_distance = check_param(owner, "influence_distance", influence_distance, low=0.0,
@@ -315,6 +314,13 @@ class SafetyFilter:
         self.relax_weight = check_param(owner, "relax_weight", relax_weight, low=0.0, low_open=True)
         self._weights = self._check_weights(weights)
         self._solver_override = solver
+        if isinstance(solver, str):
+            backend = make_solver(solver)  # an unknown name fails here, not at the first step
+            if self.barrier.has_cones and not backend.supports_cones:
+                raise ParameterError(f"solver {solver!r} cannot handle the cones of method {method!r}; "
+                                     "use 'cuts' or 'clarabel'")
+        elif solver is not None and not isinstance(solver, SolverBackend):
+            raise ParameterError(f"solver must be a name, a SolverBackend or None; got {type(solver).__name__}")
         self._relaxed_solver = make_solver("clarabel")
         # relaxed problems whose optimum sits at many cone apexes (a braking arm) defeat the
         # SQP; a few rounds decide, then Clarabel takes over
@@ -326,12 +332,14 @@ class SafetyFilter:
 
     # ----------------------------------------------------------------- set-up
     @staticmethod
-    def _make_barrier(method: str, params: dict[str, Any]) -> Barrier:
+    def _make_barrier(method: str, common: dict[str, Any], options: dict[str, Any]) -> Barrier:
+        """The barrier: the common parameters it does not use are dropped (so one set can be
+        swept over every method); ``options`` are passed as given, so a misspelt one raises."""
         import inspect
 
         cls = BARRIERS[method]
         accepted = set(inspect.signature(cls.__init__).parameters) - {"self"}
-        return make_barrier(method, **{k: v for k, v in params.items() if k in accepted})
+        return make_barrier(method, **{k: v for k, v in common.items() if k in accepted}, **options)
 
     def _check_weights(self, weights: ArrayLike | str | None) -> FloatArray | str | None:
         if weights is None:

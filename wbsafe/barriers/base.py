@@ -384,6 +384,9 @@ class Barrier(abc.ABC):
     name: ClassVar[str]
     """Registry name, e.g. ``"drcbf-tight"``."""
 
+    has_cones: ClassVar[bool] = False
+    """Whether the constraints are second-order cones in general (False: linear rows)."""
+
     def __init__(self, alpha: float = 10.0, margin: float = 0.0) -> None:
         owner = type(self).__name__
         self.alpha = check_param(owner, "alpha", alpha, low=0.0, low_open=True, unit="1/s")

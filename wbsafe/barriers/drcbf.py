@@ -50,6 +50,7 @@ class DrcbfBarrier(Barrier):
     """
 
     name: ClassVar[str] = "drcbf"
+    has_cones: ClassVar[bool] = True
     n: ClassVar[int] = 3
     """Dimension of the obstacle velocity ``v`` (``tr Sigma_vv <= n lam_hi``)."""
 

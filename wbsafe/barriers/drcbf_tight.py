@@ -78,6 +78,7 @@ class DrcbfTightBarrier(Barrier):
     """
 
     name: ClassVar[str] = "drcbf-tight"
+    has_cones: ClassVar[bool] = True
     n: ClassVar[int] = 3
 
     def __init__(

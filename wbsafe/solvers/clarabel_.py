@@ -16,12 +16,16 @@ from wbsafe.solvers.base import ConicProblem, Solution, SolverBackend
 
 
 class ClarabelBackend(SolverBackend):
-    """QPs with second-order cones, solved by Clarabel."""
+    """QPs with second-order cones, solved by Clarabel.
+
+    ``tol`` bounds the duality gap; with a quadratic cost the error in ``x`` grows like
+    its square root, so 1e-10 (about 1e-5 in ``u``) is the default.
+    """
 
     name = "clarabel"
     supports_cones = True
 
-    def __init__(self, tol: float = 1e-9, max_iter: int = 100) -> None:
+    def __init__(self, tol: float = 1e-10, max_iter: int = 200) -> None:
         self.tol = tol
         self.max_iter = max_iter
 
