@@ -140,7 +140,7 @@ class CuttingPlaneBackend(SolverBackend):
         t0 = time.perf_counter()
         P, q, lb, ub = problem.P, problem.q, problem.lb, problem.ub
         A, b, c = problem.A, problem.b, problem.c
-        k, m = A.shape[0], A.shape[1]
+        k = A.shape[0]
         G, h = problem.G, problem.h
         if k and not problem.has_cones:  # cones without a cone part are linear rows
             G, h = problem.as_linear()
