@@ -6,6 +6,7 @@ The public API::
     ObstacleTracker, Belief     Kalman filter per obstacle and its Gaussian belief
     Obstacle, SafetyFilter      the per-step SOCP filter and its inputs
     FilterResult, FilterStatus  its output
+    Scenario, load_scenario     experiment setups (TOML); wbsafe.experiments.run_trial runs one
 """
 
 from wbsafe.capsules import Capsule
@@ -13,6 +14,7 @@ from wbsafe.estimation import Belief, ObstacleTracker, ObstacleTrackerBank, Trac
 from wbsafe.exceptions import WbsafeError
 from wbsafe.filter import FilterProblem, FilterResult, FilterStatus, Obstacle, SafetyFilter
 from wbsafe.robot import KinematicState, Robot
+from wbsafe.scenario import Scenario, load_scenario
 
 __version__ = "0.1.0"
 
@@ -28,7 +30,9 @@ __all__ = [
     "ObstacleTrackerBank",
     "Robot",
     "SafetyFilter",
+    "Scenario",
     "TrackStatus",
     "WbsafeError",
     "__version__",
+    "load_scenario",
 ]

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import itertools
 import math
 import os
 import tomllib
@@ -66,9 +67,9 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from wbsafe.exceptions import ConfigError, MissingExtraError, ParameterError, RobotLoadError
+from wbsafe.exceptions import ConfigError, MissingExtraError, RobotLoadError
 from wbsafe.robot import Robot
-from wbsafe.robot_spec import _err, _floats, read_robot_spec
+from wbsafe.robot_spec import _err, read_robot_spec
 from wbsafe.sim.motion import MotionModel, MotionParamError, check_motion_params, make_motion
 
 #: Folder of the scenarios shipped with wbsafe.
@@ -243,7 +244,7 @@ class Scenario:
     @property
     def n_steps(self) -> int:
         """Number of control steps in the time limit."""
-        return max(1, math.ceil(self.time_limit * self.control_rate - 1e-9))
+        return max(1, math.ceil(self.time_limit * self.control_rate - 1e-6))
 
     @property
     def obstacle_radii(self) -> np.ndarray:
@@ -301,6 +302,18 @@ def _number(
         lo_s = "-inf" if math.isinf(low) else f"{low:g}"
         raise _err(file, key, f"expected a value in {lo}{lo_s}, {hi_s}{hi}{u}, got {value!r}")
     return v
+
+
+def _floats(file: Path | str, key: str, value: Any, n: int | None = None) -> tuple[float, ...]:
+    """A tuple of finite floats (``n`` of them if given), or ConfigError naming ``key``."""
+    if not isinstance(value, list) or not all(_is_number(v) for v in value):
+        raise _err(file, key, f"expected a list of numbers, got {value!r}")
+    if n is not None and len(value) != n:
+        raise _err(file, key, f"expected {n} numbers, got {len(value)}")
+    out = tuple(float(v) for v in value)
+    if not all(math.isfinite(v) for v in out):
+        raise _err(file, key, f"expected finite numbers, got {value!r}")
+    return out
 
 
 def _string(file: Path | str, key: str, value: Any, choices: Sequence[str] | None = None) -> str:
@@ -392,7 +405,7 @@ def chain_reach(robot: Robot) -> tuple[np.ndarray, float, str]:
         p = data.oMf[robot.ee_frame_id].translation
         return np.array(p), 0.0, "universe"
     pts = [np.array(data.oMi[j].translation) for j in chain] + [np.array(data.oMf[robot.ee_frame_id].translation)]
-    reach = float(sum(np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:], strict=True)))
+    reach = float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(pts)))
     for j in chain:
         jm = model.joints[j]
         if "Prismatic" in jm.shortname() or "P" == jm.shortname()[-1:]:
@@ -441,7 +454,9 @@ def position_ik(
     return best_q, best_e
 
 
-def _check_targets(file: Path | str, key: str, robot: Robot, targets: Sequence[Target], q0: np.ndarray, tol: float) -> None:
+def _check_targets(
+    file: Path | str, key: str, robot: Robot, targets: Sequence[Target], q0: np.ndarray, tol: float
+) -> None:
     origin, reach, jname = chain_reach(robot)
     for i, t in enumerate(targets):
         k = f"{key}[{i}]" if len(targets) > 1 else key
@@ -550,8 +565,9 @@ def _parse_sensor(file: Path | str, data: Any, control_rate: float) -> SensorSpe
         if k in tbl:
             kw[k] = _number(file, f"sensor.{k}", tbl[k], low=0.0, high=1.0)
     if "outlier_magnitude" in tbl:
-        kw["outlier_magnitude"] = _number(file, "sensor.outlier_magnitude", tbl["outlier_magnitude"], low=0.0,
-                                          unit="sigmas")
+        kw["outlier_magnitude"] = _number(
+            file, "sensor.outlier_magnitude", tbl["outlier_magnitude"], low=0.0, unit="sigmas"
+        )
     if "latency" in tbl:
         lat = tbl["latency"]
         if not isinstance(lat, int) or isinstance(lat, bool) or lat < 0:
@@ -560,8 +576,9 @@ def _parse_sensor(file: Path | str, data: Any, control_rate: float) -> SensorSpe
     if "freeze_after" in tbl:
         kw["freeze_after"] = _number(file, "sensor.freeze_after", tbl["freeze_after"], low=0.0, unit="s")
     if "freeze_duration" in tbl:
-        kw["freeze_duration"] = _number(file, "sensor.freeze_duration", tbl["freeze_duration"], low=0.0, unit="s",
-                                        allow_inf=True)
+        kw["freeze_duration"] = _number(
+            file, "sensor.freeze_duration", tbl["freeze_duration"], low=0.0, unit="s", allow_inf=True
+        )
     if "oracle" in tbl:
         if not isinstance(tbl["oracle"], bool):
             raise _err(file, "sensor.oracle", f"expected true or false, got {tbl['oracle']!r}")
@@ -585,8 +602,9 @@ def _parse_filter(file: Path | str, data: Any) -> FilterSpec:
     if "margin" in tbl:
         kw["margin"] = _number(file, "filter.margin", tbl["margin"], low=0.0, unit="m")
     if "influence_distance" in tbl:
-        kw["influence_distance"] = _number(file, "filter.influence_distance", tbl["influence_distance"], low=0.0,
-                                           low_open=True, unit="m")
+        kw["influence_distance"] = _number(
+            file, "filter.influence_distance", tbl["influence_distance"], low=0.0, low_open=True, unit="m"
+        )
     if "solver" in tbl:
         from wbsafe.solvers import SOLVERS
 
@@ -623,11 +641,13 @@ def _parse_tracker(file: Path | str, data: Any) -> TrackerSpec:
             raise _err(file, "tracker.Q", "expected a symmetric positive semi-definite matrix")
         kw["Q"] = rows
     if "init_vel_std" in tbl:
-        kw["init_vel_std"] = _number(file, "tracker.init_vel_std", tbl["init_vel_std"], low=0.0, low_open=True,
-                                     unit="m/s")
+        kw["init_vel_std"] = _number(
+            file, "tracker.init_vel_std", tbl["init_vel_std"], low=0.0, low_open=True, unit="m/s"
+        )
     if "gate_prob" in tbl:
-        kw["gate_prob"] = _number(file, "tracker.gate_prob", tbl["gate_prob"], low=0.0, high=1.0, low_open=True,
-                                  high_open=True)
+        kw["gate_prob"] = _number(
+            file, "tracker.gate_prob", tbl["gate_prob"], low=0.0, high=1.0, low_open=True, high_open=True
+        )
     return TrackerSpec(**kw)
 
 
@@ -684,16 +704,20 @@ def parse_scenario(
     vel: tuple[float, ...] | None = None
     if "velocity_limit" in data:
         v = data["velocity_limit"]
-        vel = (float(_number(file, "velocity_limit", v, low=0.0, low_open=True, unit="rad/s")),) if _is_number(v) \
+        vel = (
+            (float(_number(file, "velocity_limit", v, low=0.0, low_open=True, unit="rad/s")),)
+            if _is_number(v)
             else _floats(file, "velocity_limit", v)
+        )
         if any(x <= 0 for x in vel):
             raise _err(file, "velocity_limit", f"expected positive speeds [rad/s], got {list(vel)}")
     try:
+        nv = _robot(robot_name, None).nv
+        if vel is not None and len(vel) not in (1, nv):
+            raise _err(file, "velocity_limit", f"expected one number or {nv} numbers, got {len(vel)}")
         robot = _robot(robot_name, vel)
-    except (RobotLoadError, ParameterError, MissingExtraError) as e:
-        raise _err(file, "velocity_limit" if vel is not None else "robot", str(e)) from None
-    if vel is not None and len(vel) not in (1, robot.nv):
-        raise _err(file, "velocity_limit", f"expected one number or {robot.nv} numbers, got {len(vel)}")
+    except (RobotLoadError, MissingExtraError) as e:
+        raise _err(file, "robot", str(e)) from None
 
     start: tuple[float, ...] | None = None
     if "start" in data and data["start"] != "home":
@@ -702,8 +726,11 @@ def parse_scenario(
         bad = [i for i in range(robot.nq) if not (robot.lower[i] - 1e-9 <= q[i] <= robot.upper[i] + 1e-9)]
         if bad:
             i = bad[0]
-            raise _err(file, "start", f"joint {i} outside its limits: {robot.lower[i]:.4f} <= {q[i]:.4f} <= "
-                                      f"{robot.upper[i]:.4f} is false")
+            raise _err(
+                file,
+                "start",
+                f"joint {i} outside its limits: {robot.lower[i]:.4f} <= {q[i]:.4f} <= {robot.upper[i]:.4f} is false",
+            )
     q0 = robot.home if start is None else np.array(start)
     if check_reach:
         _check_targets(file, "task.target" if "target" in data["task"] else "task.targets", robot, targets, q0, tol)

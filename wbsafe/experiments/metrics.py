@@ -74,8 +74,7 @@ def format_summary(result: TrialResult) -> str:
             f"outcome        {r.outcome.upper()} after {r.duration:.3f} s ({r.n_steps} control steps)",
             f"min distance   {r.min_distance:.4f} m (link {r.min_distance_link}; collision below "
             f"{r.collision_threshold:g} m)",
-            f"time to goal   {ttg}   targets reached {r.targets_reached}/{r.n_targets}   "
-            f"ee path {r.path_length:.3f} m",
+            f"time to goal   {ttg}   targets reached {r.targets_reached}/{r.n_targets}   ee path {r.path_length:.3f} m",
             f"filter status  {statuses}",
             f"tracks         {tracks}",
             f"CBF violation  {100 * r.cbf_violation_fraction:.1f} % of steps under the true obstacle state",

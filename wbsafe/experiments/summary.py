@@ -68,19 +68,28 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> list[CellSummary]:
         steps = np.array([float(r.get("n_steps", 0)) for r in rs])
         viol = np.array([float(r.get("cbf_violation_fraction", math.nan)) for r in rs])
         ok = np.isfinite(viol) & (steps > 0)
-        out.append(CellSummary(
-            method=method, sigma=sigma, params=params, n=n,
-            success=counts["success"] / n, collision=counts["collision"] / n, stuck=counts["stuck"] / n,
-            success_ci=wilson_interval(counts["success"], n),
-            collision_ci=wilson_interval(counts["collision"], n),
-            stuck_ci=wilson_interval(counts["stuck"], n),
-            min_distance_median=float(np.median([float(r["min_distance"]) for r in rs])),
-            time_to_goal_median=float(np.median(ttg)) if ttg else math.nan,
-            # steps-weighted: the per-step frequency over all steps of the cell
-            cbf_violation_fraction=float(np.sum(viol[ok] * steps[ok]) / np.sum(steps[ok])) if ok.any() else math.nan,
-            effective_radius_median=_nanmedian([float(r.get("mean_effective_radius", math.nan)) for r in rs]),
-            filter_step_median_us=1e6 * _nanmedian([float(r.get("median_filter_time", math.nan)) for r in rs]),
-        ))
+        out.append(
+            CellSummary(
+                method=method,
+                sigma=sigma,
+                params=params,
+                n=n,
+                success=counts["success"] / n,
+                collision=counts["collision"] / n,
+                stuck=counts["stuck"] / n,
+                success_ci=wilson_interval(counts["success"], n),
+                collision_ci=wilson_interval(counts["collision"], n),
+                stuck_ci=wilson_interval(counts["stuck"], n),
+                min_distance_median=float(np.median([float(r["min_distance"]) for r in rs])),
+                time_to_goal_median=float(np.median(ttg)) if ttg else math.nan,
+                # steps-weighted: the per-step frequency over all steps of the cell
+                cbf_violation_fraction=float(np.sum(viol[ok] * steps[ok]) / np.sum(steps[ok]))
+                if ok.any()
+                else math.nan,
+                effective_radius_median=_nanmedian([float(r.get("mean_effective_radius", math.nan)) for r in rs]),
+                filter_step_median_us=1e6 * _nanmedian([float(r.get("median_filter_time", math.nan)) for r in rs]),
+            )
+        )
     return out
 
 
@@ -179,8 +188,9 @@ def plot_tradeoff(cells: Sequence[CellSummary], path: Path, title: str = "") -> 
     plt.close(fig)
 
 
-def plot_effective_radius(series: Mapping[str, tuple[Sequence[float], Sequence[float]]], path: Path,
-                          title: str = "") -> None:
+def plot_effective_radius(
+    series: Mapping[str, tuple[Sequence[float], Sequence[float]]], path: Path, title: str = ""
+) -> None:
     """Effective safety radius over time, one curve per label (e.g. per sigma), as in the paper's Fig. 4."""
     import matplotlib
 

@@ -126,14 +126,26 @@ class SweepSpec:
 
     def to_json(self) -> dict[str, Any]:
         """JSON-able form, stored beside the rows."""
-        return {"scenario": self.scenario, "methods": list(self.methods), "sigmas": list(self.sigmas),
-                "trials": self.trials, "params": {k: list(v) for k, v in self.params.items()}, "mode": self.mode}
+        return {
+            "scenario": self.scenario,
+            "methods": list(self.methods),
+            "sigmas": list(self.sigmas),
+            "trials": self.trials,
+            "params": {k: list(v) for k, v in self.params.items()},
+            "mode": self.mode,
+        }
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> SweepSpec:
         """Inverse of :meth:`to_json`."""
-        return cls(d["scenario"], tuple(d["methods"]), tuple(float(s) for s in d["sigmas"]), int(d["trials"]),
-                   {k: tuple(float(x) for x in v) for k, v in d.get("params", {}).items()}, d.get("mode"))
+        return cls(
+            d["scenario"],
+            tuple(d["methods"]),
+            tuple(float(s) for s in d["sigmas"]),
+            int(d["trials"]),
+            {k: tuple(float(x) for x in v) for k, v in d.get("params", {}).items()},
+            d.get("mode"),
+        )
 
 
 def run_task(task: Task) -> dict[str, Any]:
@@ -141,8 +153,9 @@ def run_task(task: Task) -> dict[str, Any]:
     from wbsafe.experiments.trial import run_trial
 
     t0 = time.perf_counter()
-    res = run_trial(task.scenario, method=task.method, sigma=task.sigma, seed=task.seed, mode=task.mode,
-                    params=dict(task.params))
+    res = run_trial(
+        task.scenario, method=task.method, sigma=task.sigma, seed=task.seed, mode=task.mode, params=dict(task.params)
+    )
     row = res.to_row()
     row.update({"key": task.key, "trial": task.index, "cell_params": json.dumps(dict(task.params), sort_keys=True)})
     row["wall_time"] = time.perf_counter() - t0
@@ -202,8 +215,9 @@ class RowWriter:
 
 
 # ----------------------------------------------------------------------------- executors
-def _local_executor(tasks: Sequence[Task], workers: int, fn: Callable[[Task], dict[str, Any]]) -> Iterator[
-        dict[str, Any]]:
+def _local_executor(
+    tasks: Sequence[Task], workers: int, fn: Callable[[Task], dict[str, Any]]
+) -> Iterator[dict[str, Any]]:
     if workers <= 1:
         for t in tasks:
             yield fn(t)
@@ -224,8 +238,9 @@ def _local_executor(tasks: Sequence[Task], workers: int, fn: Callable[[Task], di
                     pending.add(pool.submit(fn, nxt))
 
 
-def _ray_executor(tasks: Sequence[Task], workers: int, fn: Callable[[Task], dict[str, Any]],
-                  address: str | None) -> Iterator[dict[str, Any]]:
+def _ray_executor(
+    tasks: Sequence[Task], workers: int, fn: Callable[[Task], dict[str, Any]], address: str | None
+) -> Iterator[dict[str, Any]]:
     try:
         import ray
     except ImportError as e:
@@ -294,8 +309,10 @@ def run_sweep(
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
             raise ConfigError(f"{spec_path}: unreadable sweep spec ({e}); remove the folder or pick another") from e
         if (old.scenario, old.mode) != (spec.scenario, spec.mode):
-            raise ConfigError(f"{spec_path}: this folder holds a sweep of scenario {old.scenario!r} "
-                              f"(mode {old.mode}); use another --out for {spec.scenario!r}")
+            raise ConfigError(
+                f"{spec_path}: this folder holds a sweep of scenario {old.scenario!r} "
+                f"(mode {old.mode}); use another --out for {spec.scenario!r}"
+            )
     spec_path.write_text(json.dumps(spec.to_json(), indent=2))
     done_rows = read_rows(out, repair=True)
     done = {r["key"] for r in done_rows}

@@ -41,9 +41,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         mode=args.mode,
     )
     n_tasks = len(spec.tasks())
-    print(f"[sweep] {spec.scenario}: {len(spec.methods)} method(s) x {len(spec.sigmas)} sigma(s) x "
-          f"{len(spec.param_grid())} parameter set(s) x {spec.trials} trials = {n_tasks} trials, "
-          f"{args.workers} worker(s), executor {args.executor}, out {args.out}", flush=True)
+    print(
+        f"[sweep] {spec.scenario}: {len(spec.methods)} method(s) x {len(spec.sigmas)} sigma(s) x "
+        f"{len(spec.param_grid())} parameter set(s) x {spec.trials} trials = {n_tasks} trials, "
+        f"{args.workers} worker(s), executor {args.executor}, out {args.out}",
+        flush=True,
+    )
     t0 = time.perf_counter()
     rows = run_sweep(spec, args.out, executor=args.executor, workers=args.workers, ray_address=args.ray_address)
     wall = time.perf_counter() - t0
@@ -52,8 +55,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if not args.no_radius_plot:
         _radius_plot(spec, out, plot_effective_radius)
     print((out / "summary.md").read_text())
-    print(f"[sweep] {len(rows)} rows in {out / 'rows.jsonl'}; this run: {wall:.0f} s wall; "
-          f"summary: {out / 'summary.md'}, {out / 'summary.json'}, {out / 'rates.png'}")
+    print(
+        f"[sweep] {len(rows)} rows in {out / 'rows.jsonl'}; this run: {wall:.0f} s wall; "
+        f"summary: {out / 'summary.md'}, {out / 'summary.json'}, {out / 'rates.png'}"
+    )
     return 0
 
 
@@ -69,8 +74,9 @@ def _radius_plot(spec: SweepSpec, out: Path, plot: Callable[..., None]) -> None:
     method = dr[0]
     series = {}
     for sigma in spec.sigmas:
-        res = run_trial(spec.scenario, method=method, sigma=sigma, seed=stable_seed(spec.scenario, sigma, 0),
-                        mode=spec.mode)
+        res = run_trial(
+            spec.scenario, method=method, sigma=sigma, seed=stable_seed(spec.scenario, sigma, 0), mode=spec.mode
+        )
         r = np.asarray(res.effective_radius, dtype=float)
         if r.ndim > 1:
             r = np.nanmean(r, axis=1)
@@ -82,12 +88,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``wbsafe sweep`` to the CLI."""
     p = sub.add_parser("sweep", help="Monte Carlo study: every method x sigma x parameter cell, many trials each")
     p.add_argument("--scenario", default="panda-crossing", help="scenario name or file (default: panda-crossing)")
-    p.add_argument("--methods", default="nominal,fixed-margin,dr-radius,drcbf,drcbf-tight",
-                   help="comma-separated methods ('none' = unfiltered)")
+    p.add_argument(
+        "--methods",
+        default="nominal,fixed-margin,dr-radius,drcbf,drcbf-tight",
+        help="comma-separated methods ('none' = unfiltered)",
+    )
     p.add_argument("--sigmas", default="0.01,0.05,0.1", help="comma-separated sensor noise levels [m]")
     p.add_argument("--trials", type=int, default=100, help="trials per cell (default: 100)")
-    p.add_argument("--param", action="append", metavar="NAME=V1,V2",
-                   help="sweep a filter parameter (repeatable), e.g. --param kappa=0.5,1,2")
+    p.add_argument(
+        "--param",
+        action="append",
+        metavar="NAME=V1,V2",
+        help="sweep a filter parameter (repeatable), e.g. --param kappa=0.5,1,2",
+    )
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel workers")
     p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray")
     p.add_argument("--ray-address", default=None, help="address of an existing Ray cluster (executor ray)")

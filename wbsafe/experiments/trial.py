@@ -4,13 +4,12 @@ Per control step ``k`` (time ``t = k dt``), in this order:
 
 1. the true obstacle state (motion models) and the robot configuration ``q``;
 2. ground truth: the distance of every link's true collision geometry (Coal on the URDF's
-   meshes, :meth:`~wbsafe.robot.Robot.true_distances`) to every obstacle, minimum over
-   obstacles per link. Capsules contain the link geometry, so a capsule distance is a lower
-   bound of the true one: an obstacle whose capsule distance to every link exceeds
-   ``exact_distance`` (default 0.25 m) is not sent to Coal and its capsule distances are
-   recorded instead. Collision: any link at ``<= collision_threshold``; success: the end
-   effector within ``success_tolerance`` of the last target (targets are visited in
-   order); stuck: the time limit runs out. The trial stops at the first of them;
+   meshes, as :meth:`~wbsafe.robot.Robot.true_distances`) to every obstacle, minimum over
+   obstacles per link; exact below ``exact_distance`` (default 0.05 m), a lower bound above
+   it (capsule or convex-hull distance: :class:`GroundTruthDistance`). Collision: any link
+   at ``<= collision_threshold``; success: the end effector within ``success_tolerance``
+   of the last target (targets are visited in order; position only); stuck: the time
+   limit runs out. The trial stops at the first of them;
 3. the sensor reading (noise, dropouts, outliers, latency, freeze), one tracker update per
    obstacle, beliefs -> :class:`~wbsafe.filter.Obstacle` (an obstacle that has not been
    measured yet is unknown to the filter); with an oracle sensor (``noise_std = 0``) the
@@ -31,6 +30,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import weakref
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
@@ -53,6 +53,7 @@ from wbsafe.sim.sensors import PositionSensor
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "GroundTruthDistance",
     "PinvNominal",
     "StepRecord",
     "TrialObserver",
@@ -97,6 +98,113 @@ def make_controller(name: str, robot: Robot, *, dt: float, gain: float) -> Nomin
     if name not in NOMINAL_NAMES:
         raise ParameterError(f"unknown nominal controller {name!r}; expected one of {list(NOMINAL_NAMES)}")
     return make_nominal(name, robot, dt=dt, gain=gain)
+
+
+# ------------------------------------------------------------------------ ground truth
+class GroundTruthDistance:
+    """Link-obstacle distances of the URDF's true collision geometry, computed where they matter.
+
+    The same quantity as :meth:`Robot.true_distances` (Coal, per link the minimum over its
+    geometries; rows follow ``robot.capsules``), made cheap enough for every control step
+    with two lower bounds of it: the capsule distance (capsules contain the link geometry)
+    and, for meshes, the distance to the mesh's convex hull (which contains the mesh).
+    Per pair: capsule distance ``>= bound_distance``: that is recorded; else each mesh's
+    hull distance, and the mesh itself only where the hull is closer than
+    ``exact_distance``; primitives (boxes, spheres, ...) are always exact.
+
+    So every value below ``exact_distance`` is the true distance, and every value is at
+    most the true distance: collision tests at thresholds below ``exact_distance`` are
+    exact. (UR3's meshes have 2-5 thousand vertices: a full ``true_distances`` with seven
+    spheres costs about 22 ms, a hull query about 16 µs.)
+
+    Args:
+        robot: the robot.
+        exact_distance: below this the true mesh distance is computed [m].
+        bound_distance: below this the hull bound replaces the capsule bound [m].
+    """
+
+    def __init__(self, robot: Robot, *, exact_distance: float = 0.1, bound_distance: float = 0.3) -> None:
+        import coal
+
+        self._coal = coal
+        self.robot = robot
+        self.exact_distance = float(exact_distance)
+        self.bound_distance = max(float(bound_distance), self.exact_distance)
+        #: per capsule row: [(geometry index, geometry, hull or None)]
+        self.geoms = _link_geometries(robot)
+        self._req = coal.DistanceRequest()
+        self._res = coal.DistanceResult()
+        self._eye = np.eye(3)
+
+    def _distance(self, g: Any, T1: Any, sphere: Any, T2: Any) -> float:
+        self._res.clear()
+        self._coal.distance(g, T1, sphere, T2, self._req, self._res)
+        return float(self._res.min_distance)
+
+    def distances(self, q: FloatArray, centres: FloatArray, radii: FloatArray, pairs: Any) -> FloatArray:
+        """(L, m) distances at ``q`` to spheres ``centres`` (m, 3), ``radii`` (m,) [m].
+
+        ``pairs``: ``robot.kinematics(q).obstacle_pairs(centres, radii)`` (all pairs).
+        """
+        coal, robot = self._coal, self.robot
+        L, m = len(robot.capsules), len(radii)
+        D = np.full((L, m), np.inf)
+        D[pairs.capsule, pairs.obstacle] = pairs.distance
+        rows, cols = np.nonzero(D < self.bound_distance)
+        if not len(rows):
+            return D
+        pin.updateGeometryPlacements(robot.model, robot.data, robot.collision_model, robot.collision_data, q)
+        oMg = robot.collision_data.oMg
+        T2 = [coal.Transform3s(self._eye, centres[j]) for j in range(m)]
+        spheres = [coal.Sphere(float(r)) for r in radii]
+        for k, j in zip(rows.tolist(), cols.tolist(), strict=True):
+            best = np.inf
+            for gi, g, hull in self.geoms[k]:
+                M = oMg[gi]
+                T1 = coal.Transform3s(M.rotation, M.translation)
+                d = self._distance(hull, T1, spheres[j], T2[j]) if hull is not None else -np.inf
+                if d < self.exact_distance:
+                    d = self._distance(g, T1, spheres[j], T2[j])
+                best = min(best, d)
+            D[k, j] = best
+        return D
+
+
+_KEEP_ALIVE: list[Any] = []
+_GEOMETRY_CACHE: weakref.WeakKeyDictionary[Robot, list[list[tuple[int, Any, Any]]]] = weakref.WeakKeyDictionary()
+
+
+def _link_geometries(robot: Robot) -> list[list[tuple[int, Any, Any]]]:
+    """Per capsule row, its collision geometries with their convex hulls (cached per robot)."""
+    import coal
+
+    cached = _GEOMETRY_CACHE.get(robot)
+    if cached is not None:
+        return cached
+    row = {c.link: k for k, c in enumerate(robot.capsules)}
+    geoms: list[list[tuple[int, Any, Any]]] = [[] for _ in robot.capsules]
+    for gi, go in enumerate(robot.collision_model.geometryObjects):
+        k = row.get(robot.model.frames[go.parentFrame].name)
+        if k is None:
+            continue
+        g = go.geometry
+        hull = _convex_hull(g) if isinstance(g, coal.BVHModelBase) else None
+        geoms[k].append((gi, g, hull))
+    _GEOMETRY_CACHE[robot] = geoms
+    return geoms
+
+
+def _convex_hull(g: Any) -> Any:
+    """The convex hull of a Coal mesh, built on a clone (the robot's own object is left as
+    it is), or None if qhull fails (then the mesh is always queried)."""
+    try:
+        c = g.clone()
+        c.buildConvexHull(False, "Qt")
+        hull = c.convex
+        _KEEP_ALIVE.append(c)  # the hull's owner, in case the binding shares its lifetime
+        return hull
+    except Exception:
+        return None
 
 
 # ------------------------------------------------------------------------ records
@@ -308,13 +416,12 @@ def _streams(seed: int, m: int) -> tuple[list[np.random.Generator], np.random.Ge
     ss = np.random.SeedSequence(int(seed))
     motion_ss, sensor_ss = ss.spawn(2)
     motion = [np.random.default_rng(s) for s in motion_ss.spawn(m)]
-    seeds = {"seed": int(seed), "entropy": ss.entropy, "streams": "SeedSequence(seed).spawn(2): motion (one child per "
-             "obstacle), sensor"}
+    seeds = {
+        "seed": int(seed),
+        "entropy": ss.entropy,
+        "streams": "SeedSequence(seed).spawn(2): motion (one child per obstacle), sensor",
+    }
     return motion, np.random.default_rng(sensor_ss), seeds
-
-
-def _method_barrier(method: str, sf: SafetyFilter | None, alpha: float) -> Barrier:
-    return sf.barrier if sf is not None else NominalBarrier(alpha=alpha)
 
 
 def run_trial(
@@ -328,7 +435,7 @@ def run_trial(
     *,
     nominal: str | None = None,
     progress: Callable[[int, int], None] | None = None,
-    exact_distance: float = 0.25,
+    exact_distance: float = 0.05,
 ) -> TrialResult:
     """Run one trial of ``scenario`` (see the module docstring for the step).
 
@@ -343,8 +450,8 @@ def run_trial(
         log: an observer that receives every step (e.g. :class:`wbsafe.viz.RerunLogger`).
         nominal: nominal controller (default: the scenario's).
         progress: called as ``progress(k, n_steps)`` after every control step.
-        exact_distance: obstacles farther than this from every capsule [m] get capsule
-            distances (a lower bound) instead of a Coal mesh query.
+        exact_distance: recorded distances below this [m] are the true ones; above, they
+            may be lower bounds (see :class:`GroundTruthDistance`).
 
     Returns:
         :class:`TrialResult`.
@@ -372,15 +479,19 @@ def run_trial(
         influence = sf.influence_distance
     else:
         influence = float(fkw.get("influence_distance", 0.3))
-    barrier = _method_barrier(method, sf, float(fkw.get("alpha", 10.0)))
+    # unfiltered: the CBF condition and safety radius of the nominal CBF are still reported
+    barrier: Barrier = sf.barrier if sf is not None else NominalBarrier(alpha=float(fkw.get("alpha", 10.0)))
     ctrl = make_controller(nominal_name, robot, dt=dt, gain=sc.nominal.gain)
     targets = [t.as_target() for t in sc.targets]
     target_pos = [np.array(t.position, dtype=float) for t in sc.targets]
     ctrl.set_target(targets[0])
 
     sim: Simulator = make_simulator(
-        mode, robot, dt, radii, **({"timestep": sc.simulation.timestep, "kv": sc.simulation.kv} if mode == "mujoco"
-                                   else {})
+        mode,
+        robot,
+        dt,
+        radii,
+        **({"timestep": sc.simulation.timestep, "kv": sc.simulation.kv} if mode == "mujoco" else {}),
     )
     q0 = sc.start_configuration(robot)
     sim.reset(q0)
@@ -393,17 +504,33 @@ def run_trial(
     trackers: list[ObstacleTracker] = []
     if m and not oracle:
         s = sensor_spec
-        sensor = PositionSensor(m, dt, s.rate, s.noise_std, dropout_prob=s.dropout_prob, outlier_prob=s.outlier_prob,
-                                outlier_magnitude=s.outlier_magnitude, latency=s.latency, freeze_after=s.freeze_after,
-                                freeze_duration=s.freeze_duration)
+        sensor = PositionSensor(
+            m,
+            dt,
+            s.rate,
+            s.noise_std,
+            dropout_prob=s.dropout_prob,
+            outlier_prob=s.outlier_prob,
+            outlier_magnitude=s.outlier_magnitude,
+            latency=s.latency,
+            freeze_after=s.freeze_after,
+            freeze_duration=s.freeze_duration,
+        )
         tr = sc.tracker
         Q = tr.Q_matrix()
         trackers = [
-            ObstacleTracker(dt, s.noise_std, accel_std=None if Q is not None else tr.accel_std, Q=Q,
-                            init_vel_std=tr.init_vel_std, gate_prob=tr.gate_prob)
+            ObstacleTracker(
+                dt,
+                s.noise_std,
+                accel_std=None if Q is not None else tr.accel_std,
+                Q=Q,
+                init_vel_std=tr.init_vel_std,
+                gate_prob=tr.gate_prob,
+            )
             for _ in range(m)
         ]
 
+    truth = GroundTruthDistance(robot, exact_distance=exact_distance)
     n_max = sc.n_steps
     T_cap = n_max + 1
     L = len(robot.capsules)
@@ -441,16 +568,11 @@ def run_trial(
         ee = kin.ee_placement().translation
         ee_path[k] = ee
 
-        # ---- ground truth distances (capsules as a lower bound far away)
+        # ---- ground truth distances (exact below exact_distance, lower bounds above)
         td = time.perf_counter()
         if m:
             cp = kin.obstacle_pairs(P, radii)
-            D = np.full((L, m), np.inf)
-            D[cp.capsule, cp.obstacle] = cp.distance
-            near = np.nonzero(D.min(axis=0) < exact_distance)[0]
-            if len(near):
-                D[:, near] = robot.true_distances(q, P[near], radii[near])
-            link_d[k] = D.min(axis=1)
+            link_d[k] = truth.distances(q, P, radii, cp).min(axis=1)
         t_dist.append(time.perf_counter() - td)
 
         # ---- outcome checks at this state
@@ -525,10 +647,24 @@ def run_trial(
 
         if log is not None:
             log.log_step(
-                StepRecord(k=k, t=t, q=q, ee=ee, target=target_pos[min(tgt_i, len(targets) - 1)], capsule_a=kin.a,
-                           capsule_b=kin.b, capsule_radius=robot.capsule_radius, obstacle_position=P,
-                           obstacle_velocity=V, estimate=est[k], measurement=meas[k], effective_radius=radius_k,
-                           link_distance=link_d[k], u=u, status=status)
+                StepRecord(
+                    k=k,
+                    t=t,
+                    q=q,
+                    ee=ee,
+                    target=target_pos[min(tgt_i, len(targets) - 1)],
+                    capsule_a=kin.a,
+                    capsule_b=kin.b,
+                    capsule_radius=robot.capsule_radius,
+                    obstacle_position=P,
+                    obstacle_velocity=V,
+                    estimate=est[k],
+                    measurement=meas[k],
+                    effective_radius=radius_k,
+                    link_distance=link_d[k],
+                    u=u,
+                    status=status,
+                )
             )
         if done:
             break
@@ -565,7 +701,7 @@ def run_trial(
         min_distance=min_d,
         min_distance_link=min_link,
         link_names=link_names,
-        times=dt * np.arange(T),
+        times=dt * np.arange(T, dtype=np.float64),
         link_distance=link_d,
         ee_path=ee_path[:T],
         path_length=metrics.path_length(ee_path[:T]),
@@ -588,6 +724,7 @@ def run_trial(
             "step": metrics.percentile(t_step, 50),
         },
         wall_time=time.perf_counter() - t_wall,
+        extra={"exact_distance": float(exact_distance)},
     )
     if log is not None:
         log.end(result)

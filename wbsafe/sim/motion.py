@@ -199,7 +199,7 @@ class StaticMotion(_Analytic):
     """An obstacle at rest at ``position`` [m]."""
 
     kind = "static"
-    PARAMS = {"position": Param("vec3", "m")}
+    PARAMS: ClassVar[dict[str, Param]] = {"position": Param("vec3", "m")}
 
     def __init__(self, position: Any) -> None:
         super().__init__()
@@ -223,7 +223,7 @@ class ConstantVelocityMotion(_Analytic):
     """
 
     kind = "constant-velocity"
-    PARAMS = {
+    PARAMS: ClassVar[dict[str, Param]] = {
         "through": Param("vec3", "m"),
         "direction": Param("vec3", "1", nonzero=True),
         "speed": Param("range", "m/s", low=0.0),
@@ -261,7 +261,7 @@ class SinusoidMotion(_Analytic):
     """
 
     kind = "sinusoid"
-    PARAMS = {
+    PARAMS: ClassVar[dict[str, Param]] = {
         "centre": Param("vec3", "m"),
         "amplitude": Param("vec3", "m"),
         "frequency": Param("scalar_or_vec3", "Hz", low=0.0),
@@ -293,7 +293,7 @@ class RandomWalkMotion(MotionModel):
     """
 
     kind = "random-walk"
-    PARAMS = {
+    PARAMS: ClassVar[dict[str, Param]] = {
         "centre": Param("vec3", "m"),
         "step": Param("scalar", "m", low=0.0),
         "bound": Param("scalar", "m", low=0.0),
@@ -326,7 +326,7 @@ class RandomAccelerationMotion(MotionModel):
     """
 
     kind = "random-acceleration"
-    PARAMS = {
+    PARAMS: ClassVar[dict[str, Param]] = {
         "start": Param("vec3", "m"),
         "velocity": Param("vec3", "m/s", default=(0.0, 0.0, 0.0)),
         "accel_std": Param("scalar", "m/s^2", low=0.0),
@@ -335,7 +335,12 @@ class RandomAccelerationMotion(MotionModel):
     }
 
     def __init__(
-        self, start: Any, accel_std: float, half_extent: Any, velocity: Any = (0.0, 0.0, 0.0), max_speed: float = math.inf
+        self,
+        start: Any,
+        accel_std: float,
+        half_extent: Any,
+        velocity: Any = (0.0, 0.0, 0.0),
+        max_speed: float = math.inf,
     ) -> None:
         super().__init__()
         self.start = np.array(start, dtype=float)

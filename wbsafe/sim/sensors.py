@@ -139,7 +139,7 @@ class PositionSensor:
 
     def tick_index(self, k: int) -> int:
         """Index of the sensor period that control step ``k`` falls in."""
-        return int(math.floor(k * self.control_dt * self.rate + _TICK_EPS))
+        return math.floor(k * self.control_dt * self.rate + _TICK_EPS)
 
     def is_tick(self, k: int) -> bool:
         """Whether control step ``k`` (>= 0) is a sensor tick."""

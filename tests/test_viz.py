@@ -1,0 +1,78 @@
+"""rerun recordings read back with rerun's own reader; the distance plot; capsule orientation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wbsafe.experiments.trial import run_trial
+from wbsafe.scenario import load_scenario
+from wbsafe.viz import ENTITIES, RerunLogger, capsule_quaternions, plot_distances
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    x, y, z, w = q
+    u = np.array([x, y, z])
+    return 2 * np.dot(u, v) * u + (w * w - np.dot(u, u)) * v + 2 * w * np.cross(u, v)
+
+
+def test_capsule_quaternions_turn_z_onto_the_axis() -> None:
+    a = np.zeros((4, 3))
+    b = np.array([[0.0, 0.0, 2.0], [0.3, -0.1, 0.2], [0.0, 0.0, -1.0], [0.0, 0.0, 0.0]])
+    length, q = capsule_quaternions(a, b)
+    np.testing.assert_allclose(length, np.linalg.norm(b, axis=1))
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0)
+    for k in range(3):
+        np.testing.assert_allclose(rotate(q[k], np.array([0.0, 0.0, 1.0])) * length[k], b[k], atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    path = tmp_path_factory.mktemp("rrd") / "trial.rrd"
+    sc = load_scenario("panda-crossing", {"time_limit": 0.4})
+    result = run_trial(sc, method="drcbf-tight", seed=0, log=RerunLogger(path))
+    return path, result
+
+
+def test_rrd_holds_the_entities_with_one_row_per_step(recorded) -> None:  # type: ignore[no-untyped-def]
+    import rerun.chunk as rc
+
+    path, result = recorded
+    assert path.exists() and path.stat().st_size > 1000
+    store = rc.RrdReader(str(path)).store()
+    entities = set(store.schema().entity_paths())
+    expected = {f"/{e}" for e in ENTITIES} | {f"/distance/{link}" for link in result.link_names}
+    assert expected <= entities, expected - entities
+    T = result.n_steps + 1
+    rows: dict[str, int] = {}
+    steps: dict[str, set[int]] = {}
+    for chunk in store.stream():
+        if chunk.is_static:
+            continue
+        assert "step" in chunk.timeline_names and "time" in chunk.timeline_names
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+        batch = chunk.to_record_batch()
+        steps.setdefault(chunk.entity_path, set()).update(batch.column("step").to_pylist())
+    for e in expected:
+        assert rows[e] == T, (e, rows[e], T)
+        assert steps[e] == set(range(T)), e
+    # the columns that carry what was asked for
+    cols = set(store.schema().column_names())
+    for col in (
+        "/world/robot/capsules:Capsules3D:radii",
+        "/world/obstacles/true:Ellipsoids3D:centers",
+        "/world/obstacles/safety_ball:Ellipsoids3D:half_sizes",
+        "/world/target:Points3D:positions",
+        f"/distance/{result.link_names[-1]}:Scalars:scalars",
+    ):
+        assert col in cols, col
+
+
+def test_distance_plot_is_a_png(recorded, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, result = recorded
+    out = tmp_path / "d.png"
+    plot_distances(result, out)
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000

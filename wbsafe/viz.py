@@ -1,0 +1,235 @@
+"""What a trial looked like: a rerun recording (:class:`RerunLogger`) and a PNG of distances.
+
+rerun is imported only when a :class:`RerunLogger` begins (it is a core dependency, but
+a heavy import). The recording has two timelines, ``step`` (the control step, a
+sequence) and ``time`` (seconds, a duration), and these entities, one row per step:
+
+=================================  ================  ======================================
+entity                             archetype         what
+=================================  ================  ======================================
+``world/robot/capsules``           Capsules3D        the robot's capsules (world frame)
+``world/robot/ee``                 Points3D          the end effector
+``world/target``                   Points3D          the current target
+``world/obstacles/true``           Ellipsoids3D      true obstacle spheres
+``world/obstacles/estimate``       Ellipsoids3D      spheres at the belief means (known ones)
+``world/obstacles/safety_ball``    Ellipsoids3D      the DR safety ball: ``effective_radius``
+``world/obstacles/measurement``    Points3D          the sensor's deliveries this step
+``distance/<link>``                Scalars           per link, min true distance [m]
+``distance/collision_threshold``   Scalars           the collision threshold [m]
+=================================  ================  ======================================
+
+plus ``summary`` (a static TextDocument with the outcome). :func:`plot_distances` draws
+the per-link curves with the collision threshold (matplotlib, Agg canvas, no display).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wbsafe.exceptions import MissingExtraError
+
+if TYPE_CHECKING:
+    from wbsafe.experiments.trial import StepRecord, TrialResult
+    from wbsafe.robot import Robot
+    from wbsafe.scenario import Scenario
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["ENTITIES", "RerunLogger", "capsule_quaternions", "plot_distances"]
+
+#: The 3D entities logged every step (the per-link scalars come on top, under ``distance/``).
+ENTITIES = (
+    "world/robot/capsules",
+    "world/robot/ee",
+    "world/target",
+    "world/obstacles/true",
+    "world/obstacles/estimate",
+    "world/obstacles/safety_ball",
+    "world/obstacles/measurement",
+    "distance/collision_threshold",
+)
+
+
+def _rerun() -> Any:
+    try:
+        import rerun as rr
+    except ImportError as e:  # pragma: no cover - rerun-sdk is a core dependency
+        raise MissingExtraError("recording needs rerun; install it with `pip install rerun-sdk`") from e
+    return rr
+
+
+def capsule_quaternions(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Lengths (K,) and xyzw quaternions (K, 4) turning +z onto ``b - a`` (rerun's capsule axis)."""
+    d = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+    length = np.linalg.norm(d, axis=1)
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (len(d), 1))
+    for k in range(len(d)):
+        if length[k] < 1e-12:
+            continue
+        u = d[k] / length[k]
+        c = float(u[2])  # cos of the angle from +z
+        if c < -1.0 + 1e-12:
+            q[k] = (1.0, 0.0, 0.0, 0.0)  # half turn about x
+            continue
+        axis = np.array([-u[1], u[0], 0.0])  # z x u
+        s = math.sqrt(2.0 * (1.0 + c))
+        q[k, :3] = axis / s
+        q[k, 3] = 0.5 * s
+    return length, q
+
+
+class RerunLogger:
+    """A trial observer that writes a rerun recording (see the module docstring).
+
+    Args:
+        path: ``.rrd`` file to write (None: none).
+        spawn: open a rerun viewer and stream to it.
+        application_id: rerun application id.
+        recording_id: rerun recording id (default: rerun's random one).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str] | None = None,
+        *,
+        spawn: bool = False,
+        application_id: str = "wbsafe",
+        recording_id: str | None = None,
+    ) -> None:
+        self.path = None if path is None else os.fspath(path)
+        self.spawn = bool(spawn)
+        self.application_id = application_id
+        self.recording_id = recording_id
+        self.rec: Any = None
+        self.steps = 0
+
+    def begin(self, scenario: Scenario, robot: Robot) -> None:
+        rr = _rerun()
+        self.rr = rr
+        self.rec = rr.RecordingStream(self.application_id, recording_id=self.recording_id)
+        if self.spawn and self.path is not None:
+            self.rec.spawn(connect=False)  # start a viewer, then stream to it and to the file
+            self.rec.set_sinks(rr.GrpcSink(), rr.FileSink(self.path))
+        elif self.spawn:
+            self.rec.spawn()
+        elif self.path is not None:
+            self.rec.save(self.path)
+        self.links = [c.link for c in robot.capsules]
+        self.radii = scenario.obstacle_radii
+        self.threshold = scenario.collision_threshold
+        self.dt = scenario.dt
+        rec = self.rec
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for link in self.links:
+            rec.log(f"distance/{link}", rr.SeriesLines(names=link), static=True)
+        rec.log(
+            "distance/collision_threshold", rr.SeriesLines(names="collision threshold", colors=[200, 0, 0]), static=True
+        )
+        targets = np.array([t.position for t in scenario.targets])
+        rec.log("world/targets_all", rr.Points3D(targets, radii=0.008, colors=[120, 120, 120]), static=True)
+        self.steps = 0
+
+    def log_step(self, record: StepRecord) -> None:
+        rr, rec = self.rr, self.rec
+        rec.set_time("step", sequence=int(record.k))
+        rec.set_time("time", duration=float(record.t))
+        length, quat = capsule_quaternions(record.capsule_a, record.capsule_b)
+        rec.log(
+            "world/robot/capsules",
+            rr.Capsules3D(
+                lengths=length,
+                radii=record.capsule_radius,
+                translations=record.capsule_a,
+                quaternions=quat,
+                colors=[80, 150, 230, 120],
+                labels=self.links,
+            ),
+        )
+        rec.log("world/robot/ee", rr.Points3D(record.ee[None], radii=0.01, colors=[30, 30, 200]))
+        rec.log("world/target", rr.Points3D(record.target[None], radii=0.015, colors=[0, 180, 0]))
+        P = record.obstacle_position
+        r = self.radii
+        rec.log(
+            "world/obstacles/true",
+            rr.Ellipsoids3D(
+                centers=P, half_sizes=np.repeat(r[:, None], 3, axis=1), colors=[220, 60, 40, 200], fill_mode="solid"
+            ),
+        )
+        known = np.all(np.isfinite(record.estimate), axis=1)
+        E = record.estimate[known]
+        rec.log(
+            "world/obstacles/estimate",
+            rr.Ellipsoids3D(centers=E, half_sizes=np.repeat(r[known, None], 3, axis=1), colors=[240, 200, 0]),
+        )
+        eff = record.effective_radius
+        ball = known & np.isfinite(eff)
+        rec.log(
+            "world/obstacles/safety_ball",
+            rr.Ellipsoids3D(
+                centers=record.estimate[ball],
+                half_sizes=np.repeat(eff[ball, None], 3, axis=1),
+                colors=[255, 140, 0, 90],
+            ),
+        )
+        got = np.all(np.isfinite(record.measurement), axis=1)
+        rec.log("world/obstacles/measurement", rr.Points3D(record.measurement[got], radii=0.006, colors=[160, 0, 160]))
+        for link, d in zip(self.links, record.link_distance, strict=True):
+            rec.log(f"distance/{link}", rr.Scalars(float(d) if math.isfinite(d) else math.nan))
+        rec.log("distance/collision_threshold", rr.Scalars(float(self.threshold)))
+        self.steps += 1
+
+    def end(self, result: TrialResult) -> None:
+        from wbsafe.experiments.metrics import format_summary
+
+        rr, rec = self.rr, self.rec
+        rec.log("summary", rr.TextDocument(format_summary(result)), static=True)
+        rec.flush()
+        if self.path is not None:
+            rec.disconnect()
+
+
+def plot_distances(
+    result: TrialResult, path: str | os.PathLike[str], *, title: str | None = None, max_distance: float = 0.5
+) -> None:
+    """A PNG of every link's minimum true distance over time, with the collision threshold.
+
+    Args:
+        result: the trial.
+        path: the PNG file.
+        title: the plot title (default: scenario, method, sigma, seed and outcome).
+        max_distance: upper limit of the distance axis [m].
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 4.5), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    D = result.link_distance
+    for i, link in enumerate(result.link_names):
+        d = D[:, i]
+        if np.isfinite(d).any():
+            ax.plot(result.times, np.where(np.isfinite(d), d, np.nan), lw=1.0, label=link)
+    exact = float(result.extra.get("exact_distance", math.inf))
+    if exact < max_distance:
+        # above it a curve may be a capsule or hull distance, a lower bound of the true one
+        ax.axhspan(exact, max_distance, color="0.95", zorder=0, label=f"> {exact:g} m: may be a lower bound")
+    ax.axhline(result.collision_threshold, color="red", ls="--", lw=1.2, label="collision threshold")
+    if math.isfinite(result.time_to_goal):
+        ax.axvline(result.time_to_goal, color="green", ls=":", lw=1.0, label="goal reached")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("min true distance to the obstacles [m]")
+    finite = D[np.isfinite(D)]
+    lo = min(float(finite.min()) if finite.size else 0.0, result.collision_threshold) - 0.01
+    ax.set_ylim(lo, max_distance)
+    ax.grid(True, alpha=0.3)
+    sigma = "oracle" if result.oracle else f"{result.sigma:g} m"
+    ax.set_title(title or f"{result.scenario}: {result.method}, sigma {sigma}, seed {result.seed} -> {result.outcome}")
+    ax.legend(fontsize=7, ncol=2, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(os.fspath(path))
