@@ -594,7 +594,8 @@ def test_infeasible_scenes_give_a_bounded_command(arms: dict[str, Robot], name: 
     q, u_nom, obstacles = infeasible_scene(robot, kind)
     clarabel = make_solver("clarabel")
     for method in METHODS:
-        res = SafetyFilter(robot, method).solve(q, u_nom, obstacles)
+        filt = SafetyFilter(robot, method)
+        res = filt.solve(q, u_nom, obstacles)
         fp = res.problem
         assert res.u.shape == (robot.nv,) and np.all(np.isfinite(res.u))
         assert np.all(fp.lb <= res.u) and np.all(res.u <= fp.ub)
@@ -614,9 +615,25 @@ def test_infeasible_scenes_give_a_bounded_command(arms: dict[str, Robot], name: 
         assert res.violated.size > 0 and np.all((res.violated >= 0) & (res.violated < P))
         assert res.slack.shape == (P + S,) and np.all(res.slack >= 0.0)
         np.testing.assert_array_equal(res.violated, np.nonzero(res.slack[:P] > 1e-9)[0])
-        # each constraint holds up to its own slack (the relaxed problem was solved)
+        # each softened constraint holds up to its own slack (the relaxed problem was solved);
+        # cone methods soften the dr-radius rows (point-estimate CBF, distance grown by
+        # kappa sqrt(tr Sigma_xx)), linear methods their own rows
         r = own_residuals(fp, res.u)
-        assert np.all(r["obstacle"] <= res.slack[:P] + 1e-6), method
+        rows = filt.relaxation_rows(fp)
+        if method in ("drcbf", "drcbf-tight"):
+            assert rows.m == 0 and len(rows) == P
+            for i in range(P):
+                o = fp.pairs.obstacle[i]
+                delta = fp.pairs.p[i] - fp.means[o, :3]
+                ds = fp.pairs.d_s[i] + 1.2 * np.sqrt(np.trace(fp.covs[o, :3, :3]))
+                c_ref = 2.0 * fp.pairs.J[i].T @ delta
+                d_ref = -2.0 * delta @ fp.means[o, 3:] + 10.0 * (delta @ delta - ds**2)
+                np.testing.assert_allclose(rows.c[i], c_ref, atol=1e-9)
+                assert rows.d[i] == pytest.approx(d_ref, abs=1e-9)
+            soft = -rows.c @ res.u - rows.d
+        else:
+            soft = r["obstacle"]
+        assert np.all(soft <= res.slack[:P] + 1e-6), method
         assert np.all(r["self"] <= res.slack[P:] + 1e-6), method
     if kind == "outside-limits":
         j = {"panda": 3, "ur3": 2}[robot.name]
@@ -840,3 +857,17 @@ def test_self_collision_rows_stop_the_hand_folding_into_the_base(panda: Robot) -
     free = SafetyFilter(panda, "nominal", self_collision=False).solve(q, u_nom, [])
     assert free.solver == "passthrough" and len(free.problem.self_h) == 0
     np.testing.assert_allclose(free.u, u_nom, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["drcbf", "drcbf-tight"])
+def test_relaxed_command_moves_away_from_the_estimated_obstacle(panda: Robot, method: str) -> None:
+    """With a fresh track (velocity std 1 m/s) the DR problem is infeasible; the relaxed
+    command must increase the distance to the estimate. Softening the DR cones themselves
+    drove the hand into the sphere (their robustness term shrinks when moving toward it)."""
+    ob = Obstacle(np.r_[0.333, 0.286, 0.6, 0.0, 0.0, 0.0], np.diag([0.05**2] * 3 + [1.0] * 3), 0.05)
+    q = panda.home
+    res = SafetyFilter(panda, method).solve(q, np.zeros(panda.nv), [ob])
+    assert res.status == FilterStatus.RELAXED
+    before = panda.kinematics(q).obstacle_pairs(ob.mean[None, :3], [0.05]).distance.min()
+    after = panda.kinematics(q + 0.01 * res.u).obstacle_pairs(ob.mean[None, :3], [0.05]).distance.min()
+    assert after > before + 1e-4, (before, after)

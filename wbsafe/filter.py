@@ -16,7 +16,10 @@ Infeasibility is a normal event (policy, always a finite command):
 - ``solved``: the problem was solved as posed;
 - ``relaxed``: it was infeasible; every obstacle and self-collision constraint got a
   non-negative slack with a heavy penalty (``relax_weight``), box bounds stay hard, and
-  the pairs with positive slack are reported as violated;
+  the pairs with positive slack are reported as violated. For the cone methods the
+  softened obstacle constraints are the point-estimate CBF rows with the safety distance
+  grown by ``kappa sqrt(tr Sigma_xixi)`` (see :meth:`SafetyFilter.relaxation_rows`): the
+  least-violating command of a DR cone can move a link toward the obstacle;
 - ``fallback``: the relaxed problem failed too (numerical trouble): the command is a
   brake, ``u = clip(0, lb, ub)``.
 
@@ -39,14 +42,13 @@ import pinocchio as pin
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, PairGeometry, make_barrier
+from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, DrRadiusBarrier, PairGeometry, make_barrier
 from wbsafe.barriers.base import check_param
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import ParameterError, ShapeError
 from wbsafe.geometry import ObstaclePairs, SelfPairs
 from wbsafe.robot import Robot, as_vector
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
-from wbsafe.solvers.cutting_planes import CuttingPlaneBackend
 
 FloatArray = NDArray[np.float64]
 
@@ -172,6 +174,8 @@ class FilterProblem:
     problem: ConicProblem
     capsule_links: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    means: FloatArray = field(default_factory=lambda: np.zeros((0, 6)))
+    covs: FloatArray = field(default_factory=lambda: np.zeros((0, 6, 6)))
 
     @property
     def nv(self) -> int:
@@ -322,9 +326,7 @@ class SafetyFilter:
         elif solver is not None and not isinstance(solver, SolverBackend):
             raise ParameterError(f"solver must be a name, a SolverBackend or None; got {type(solver).__name__}")
         self._relaxed_solver = make_solver("clarabel")
-        # relaxed problems whose optimum sits at many cone apexes (a braking arm) defeat the
-        # SQP; a few rounds decide, then Clarabel takes over
-        self._relaxed_fast = CuttingPlaneBackend(max_iter=8)
+        self._relax_barrier: Barrier | None = None
         self._qp_relaxed_solver = make_solver("daqp")
         self._solver_cache: dict[str, SolverBackend] = {}
         self._capsule_links = [c.link for c in robot.capsules]
@@ -458,7 +460,7 @@ class SafetyFilter:
         problem = ConicProblem(P=2.0 * W, q=-2.0 * W @ un, lb=lb, ub=ub, G=G, h=h, A=cA, b=cb, c=cc, d=cd)
         t3 = time.perf_counter()
         fp = FilterProblem(qv, un, W, lb, ub, pairs, cons, sp, self_G, self_h, problem, self._capsule_links,
-                           {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2})
+                           {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}, means, covs)
         return fp, nominal_valid
 
     # ----------------------------------------------------------------- solve
@@ -533,6 +535,26 @@ class SafetyFilter:
         # solvers meet bounds to their tolerance; the command must be within them exactly
         return np.asarray(np.clip(x, fp.lb, fp.ub))
 
+    def relaxation_rows(self, fp: FilterProblem) -> ConstraintBatch:
+        """The obstacle constraints that the relaxed problem softens.
+
+        A linear method softens its own rows. A cone method softens the point-estimate CBF
+        with the safety distance grown by ``kappa sqrt(tr Sigma_xixi)`` (the ``dr-radius``
+        rows) instead of its cones: minimising the violation of a DR cone is a poor
+        command, since its robustness term ``C ||J u - mu_v + alpha delta||`` shrinks when
+        the link moves *toward* the obstacle at ``alpha ||delta||``; the linear rows'
+        violation only shrinks by moving away from every estimated obstacle.
+        """
+        cons = fp.obstacle_constraints
+        if not self.barrier.has_cones or not len(cons):
+            return cons
+        if self._relax_barrier is None:
+            kappa = float(getattr(self.barrier, "kappa", DEFAULTS["kappa"]))
+            self._relax_barrier = DrRadiusBarrier(alpha=self.alpha, margin=self.barrier.margin, kappa=kappa)
+        p = fp.pairs
+        geom = PairGeometry.trusted(p.p, p.J, p.d_s, p.obstacle)
+        return self._relax_barrier.constraints_from_arrays(geom, fp.means, fp.covs)
+
     def relaxed_problem(self, fp: FilterProblem) -> ConicProblem:
         """The relaxed problem of ``fp``: every obstacle/self constraint gets a slack ``t >= 0``.
 
@@ -543,7 +565,7 @@ class SafetyFilter:
         """
         prob = fp.problem
         nv = fp.nv
-        cons = fp.obstacle_constraints
+        cons = self.relaxation_rows(fp)
         n_obs, n_self = len(cons), len(fp.self_h)
         ns = n_obs + n_self
         n = nv + ns
@@ -574,9 +596,10 @@ class SafetyFilter:
         return ConicProblem(P, qv, lb, ub, G_self, fp.self_h, A, cons.b, c, cons.d)
 
     def _solve_relaxed(self, fp: FilterProblem) -> tuple[FloatArray, FloatArray, str, int] | None:
-        """Solve :meth:`relaxed_problem`: the fast path first, Clarabel if it fails; None if both fail."""
+        """Solve :meth:`relaxed_problem` (a QP); None if every backend fails."""
         relaxed = self.relaxed_problem(fp)
-        backends = (self._relaxed_fast, self._relaxed_solver) if relaxed.has_cones else (self._qp_relaxed_solver,)
+        # the relaxed problem is a QP: DAQP, and Clarabel if DAQP fails numerically
+        backends = (self._qp_relaxed_solver, self._relaxed_solver)
         for backend in backends:
             try:
                 sol: Solution = backend.solve(relaxed)

@@ -33,7 +33,8 @@ The layout (defaults in brackets)::
     [sensor]   rate [50 Hz], noise_std [0.05 m], dropout_prob [0], outlier_prob [0],
                outlier_magnitude [5 sigmas], latency [0 periods], freeze_after [never],
                freeze_duration [for ever], oracle [false]
-    [filter]   method ["drcbf-tight"], alpha, eps, kappa, margin, influence_distance, solver
+    [filter]   method ["drcbf-tight"; "none": unfiltered], alpha, eps, kappa, margin,
+               influence_distance, solver
     [nominal]  controller ["mink" | "placo" | "pinv"], gain [3.0 1/s]
     [tracker]  accel_std | process_std (Q = std^2 I6) | Q (6x6) [accel_std 1.0],
                init_vel_std [1.0 m/s], gate_prob [none]

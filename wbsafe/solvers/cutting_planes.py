@@ -182,6 +182,5 @@ class CuttingPlaneBackend(SolverBackend):
             t = _line_search(P, q, A, b, c, d, x, step, lam, self.smooth)
             x = x + t * step
             step_norm = t * np.sqrt(step @ step)
-        if cone_values(A, b, c, d, x, self.smooth).max() <= self.tol:
-            return Solution(True, x, "solved (round limit)", self.name, self.max_iter, time.perf_counter() - t0)
+        # not converged: a feasible point is not an optimum, so report failure
         return Solution(False, np.zeros(n), "round limit", self.name, self.max_iter, time.perf_counter() - t0)
