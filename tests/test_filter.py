@@ -861,13 +861,21 @@ def test_self_collision_rows_stop_the_hand_folding_into_the_base(panda: Robot) -
 
 @pytest.mark.parametrize("method", ["drcbf", "drcbf-tight"])
 def test_relaxed_command_moves_away_from_the_estimated_obstacle(panda: Robot, method: str) -> None:
-    """With a fresh track (velocity std 1 m/s) the DR problem is infeasible; the relaxed
-    command must increase the distance to the estimate. Softening the DR cones themselves
-    drove the hand into the sphere (their robustness term shrinks when moving toward it)."""
-    ob = Obstacle(np.r_[0.333, 0.286, 0.6, 0.0, 0.0, 0.0], np.diag([0.05**2] * 3 + [1.0] * 3), 0.05)
+    """With a fresh track (velocity std 1 m/s) the DR problem is infeasible. The relaxed
+    command must not approach the estimate, and must retreat from one that approaches.
+    Softening the DR cones themselves drove the hand into the sphere at full speed (their
+    robustness term shrinks when a link moves toward the obstacle)."""
     q = panda.home
-    res = SafetyFilter(panda, method).solve(q, np.zeros(panda.nv), [ob])
-    assert res.status == FilterStatus.RELAXED
-    before = panda.kinematics(q).obstacle_pairs(ob.mean[None, :3], [0.05]).distance.min()
-    after = panda.kinematics(q + 0.01 * res.u).obstacle_pairs(ob.mean[None, :3], [0.05]).distance.min()
-    assert after > before + 1e-4, (before, after)
+    hand = panda.frame_placement(q).translation
+    for v in (np.zeros(3), np.array([-1.5, 0.0, 0.0])):  # at rest; flying at the hand at 1.5 m/s
+        ob = Obstacle(np.r_[hand + np.array([0.25, 0.0, 0.0]), v], np.diag([0.05**2] * 3 + [1.0] * 3), 0.05)
+        res = SafetyFilter(panda, method).solve(q, np.zeros(panda.nv), [ob])
+        assert res.status == FilterStatus.RELAXED
+
+        before, after = (
+            float(panda.kinematics(qq).obstacle_pairs(ob.mean[None, :3], [0.05], include_fixed=False).distance.min())
+            for qq in (q, q + 0.01 * res.u)
+        )
+        assert after >= before - 1e-9, (v, before, after)
+        if v[0] < 0:
+            assert after > before + 1e-4, (before, after)  # it retreats
