@@ -150,3 +150,13 @@ def test_summary_rates_sum_to_one_and_intervals_contain_them(tmp_path):
     assert (tmp_path / "rates.png").stat().st_size > 1000
     assert (tmp_path / "collision_vs_stuck.png").stat().st_size > 1000
     assert to_markdown(summarize(rows)).count("\n") == 2 + len(cells)
+
+
+def test_summary_plots_cells_at_rate_one(tmp_path):
+    rows = [{"key": f"k{i}", "method": "nominal", "sigma": s, "cell_params": "{}", "outcome": "success",
+             "min_distance": 0.1, "time_to_goal": 1.0, "n_steps": 10} for i in range(71) for s in (0.01, 0.1)]
+    for i, r in enumerate(rows):
+        r["key"] = f"k{i}"
+    cells = write_summary(rows, tmp_path)
+    assert all(c.success == 1.0 and c.success_ci[1] == pytest.approx(1.0) for c in cells)
+    assert (tmp_path / "rates.png").exists()

@@ -147,7 +147,9 @@ def plot_rates(cells: Sequence[CellSummary], path: Path, title: str = "") -> Non
         for ax, name in zip(axes, OUTCOMES, strict=True):
             rate = np.array([getattr(c, name) for c in cs])
             ci = np.array([getattr(c, f"{name}_ci") for c in cs])
-            ax.errorbar(s, rate, yerr=[rate - ci[:, 0], ci[:, 1] - rate], marker="o", capsize=3, label=label)
+            # clip: at k = 0 or k = n the Wilson bound equals the rate up to round-off
+            yerr = [np.maximum(rate - ci[:, 0], 0.0), np.maximum(ci[:, 1] - rate, 0.0)]
+            ax.errorbar(s, rate, yerr=yerr, marker="o", capsize=3, label=label)
     for ax, name in zip(axes, OUTCOMES, strict=True):
         ax.set_title(name)
         ax.set_xlabel("sensor noise sigma [m]")
