@@ -160,3 +160,18 @@ def test_summary_plots_cells_at_rate_one(tmp_path):
     cells = write_summary(rows, tmp_path)
     assert all(c.success == 1.0 and c.success_ci[1] == pytest.approx(1.0) for c in cells)
     assert (tmp_path / "rates.png").exists()
+
+
+def test_ray_executor_gives_the_same_rows_as_local_processes(tmp_path):
+    ray = pytest.importorskip("ray")
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 3)
+    a = run_sweep(spec, tmp_path / "local", fn=sweep_fakes.fake_task, progress=False, workers=2)
+    # a local 2-CPU Ray instance whose workers can import the test's trial function
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": str(TESTS)}})
+    try:
+        b = run_sweep(spec, tmp_path / "ray", fn=sweep_fakes.fake_task, progress=False, workers=2, executor="ray")
+    finally:
+        ray.shutdown()
+    assert len(b) == 12
+    assert _strip(a) == _strip(b)
