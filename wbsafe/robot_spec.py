@@ -211,10 +211,14 @@ def read_robot_spec(name_or_path: str | os.PathLike[str]) -> RobotSpec:
             )
     if not path.exists():
         raise UnknownRobotError(f"robot spec file {path} does not exist")
+    return parse_robot_spec(read_toml(path), path)
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """Parse a TOML file; ConfigError names the file for unreadable or invalid TOML."""
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from e
-    except OSError as e:
+    except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(f"{path}: cannot read: {e}") from e
-    return parse_robot_spec(data, path)

@@ -70,7 +70,7 @@ import pinocchio as pin
 
 from wbsafe.exceptions import ConfigError, MissingExtraError, RobotLoadError
 from wbsafe.robot import Robot
-from wbsafe.robot_spec import _err, read_robot_spec
+from wbsafe.robot_spec import _err, read_robot_spec, read_toml
 from wbsafe.sim.motion import MotionModel, MotionParamError, check_motion_params, make_motion
 
 #: Folder of the scenarios shipped with wbsafe.
@@ -785,12 +785,7 @@ def load_scenario(
             )
     if not path.exists():
         raise ConfigError(f"scenario file {path} does not exist")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML: {e}") from e
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read: {e}") from e
+    data = read_toml(path)
     if overrides:
         for key, value in overrides.items():
             _set_dotted(data, key, value, path)
