@@ -108,18 +108,20 @@ _TOP_KEYS = {
 _CAPSULE_KEYS = {"a", "b", "radius", "inflate", "skip"}
 
 
-def _err(file: Path | str, key: str, problem: str) -> ConfigError:
+def config_error(file: Path | str, key: str, problem: str) -> ConfigError:
+    """The ConfigError of a config file (robot spec, scenario): names the file, the key and the problem."""
     return ConfigError(f"{file}: key '{key}': {problem}")
 
 
-def _floats(file: Path, key: str, value: Any, n: int | None = None) -> tuple[float, ...]:
+def parse_floats(file: Path | str, key: str, value: Any, n: int | None = None) -> tuple[float, ...]:
+    """A tuple of finite floats (``n`` of them if given), or a ConfigError naming ``key``."""
     if not isinstance(value, list) or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
-        raise _err(file, key, f"expected a list of numbers, got {value!r}")
+        raise config_error(file, key, f"expected a list of numbers, got {value!r}")
     if n is not None and len(value) != n:
-        raise _err(file, key, f"expected {n} numbers, got {len(value)}")
+        raise config_error(file, key, f"expected {n} numbers, got {len(value)}")
     out = tuple(float(v) for v in value)
     if not all(math.isfinite(v) for v in out):
-        raise _err(file, key, f"expected finite numbers, got {value!r}")
+        raise config_error(file, key, f"expected finite numbers, got {value!r}")
     return out
 
 
@@ -127,7 +129,7 @@ def _pairs(file: Path, key: str, value: Any) -> tuple[tuple[str, str], ...]:
     if not isinstance(value, list) or not all(
         isinstance(p, list) and len(p) == 2 and all(isinstance(s, str) for s in p) for p in value
     ):
-        raise _err(file, key, f"expected a list of [link, link] pairs, got {value!r}")
+        raise config_error(file, key, f"expected a list of [link, link] pairs, got {value!r}")
     return tuple((p[0], p[1]) for p in value)
 
 
@@ -135,40 +137,40 @@ def parse_robot_spec(data: dict[str, Any], file: Path) -> RobotSpec:
     """Validate the parsed TOML ``data`` of ``file`` into a :class:`RobotSpec`."""
     unknown = set(data) - _TOP_KEYS
     if unknown:
-        raise _err(file, sorted(unknown)[0], f"unknown key; valid keys are {sorted(_TOP_KEYS)}")
+        raise config_error(file, sorted(unknown)[0], f"unknown key; valid keys are {sorted(_TOP_KEYS)}")
     for req in ("name", "urdf"):
         if req not in data:
-            raise _err(file, req, "missing (required)")
+            raise config_error(file, req, "missing (required)")
         if not isinstance(data[req], str):
-            raise _err(file, req, f"expected a string, got {data[req]!r}")
+            raise config_error(file, req, f"expected a string, got {data[req]!r}")
     for opt in ("srdf", "ee_frame"):
         if opt in data and not isinstance(data[opt], str):
-            raise _err(file, opt, f"expected a string, got {data[opt]!r}")
-    home = _floats(file, "home", data["home"]) if "home" in data else None
-    vel = _floats(file, "velocity_limits", data["velocity_limits"]) if "velocity_limits" in data else None
+            raise config_error(file, opt, f"expected a string, got {data[opt]!r}")
+    home = parse_floats(file, "home", data["home"]) if "home" in data else None
+    vel = parse_floats(file, "velocity_limits", data["velocity_limits"]) if "velocity_limits" in data else None
     if vel is not None and any(v <= 0 for v in vel):
-        raise _err(file, "velocity_limits", f"expected positive speeds [rad/s or m/s], got {vel}")
+        raise config_error(file, "velocity_limits", f"expected positive speeds [rad/s or m/s], got {vel}")
     locked = data.get("locked_joints", {})
     if not isinstance(locked, dict) or not all(isinstance(v, int | float) for v in locked.values()):
-        raise _err(file, "locked_joints", f"expected a table joint = value, got {locked!r}")
+        raise config_error(file, "locked_joints", f"expected a table joint = value, got {locked!r}")
     caps: dict[str, CapsuleOverride] = {}
     for link, ov in data.get("capsules", {}).items():
         key = f"capsules.{link}"
         if not isinstance(ov, dict):
-            raise _err(file, key, f"expected a table, got {ov!r}")
+            raise config_error(file, key, f"expected a table, got {ov!r}")
         bad = set(ov) - _CAPSULE_KEYS
         if bad:
-            raise _err(file, f"{key}.{sorted(bad)[0]}", f"unknown key; valid keys are {sorted(_CAPSULE_KEYS)}")
-        a = _floats(file, f"{key}.a", ov["a"], 3) if "a" in ov else None
-        b = _floats(file, f"{key}.b", ov["b"], 3) if "b" in ov else None
+            raise config_error(file, f"{key}.{sorted(bad)[0]}", f"unknown key; valid keys are {sorted(_CAPSULE_KEYS)}")
+        a = parse_floats(file, f"{key}.a", ov["a"], 3) if "a" in ov else None
+        b = parse_floats(file, f"{key}.b", ov["b"], 3) if "b" in ov else None
         radius = ov.get("radius")
         if radius is not None and (not isinstance(radius, int | float) or radius <= 0):
-            raise _err(file, f"{key}.radius", f"expected a positive radius [m], got {radius!r}")
+            raise config_error(file, f"{key}.radius", f"expected a positive radius [m], got {radius!r}")
         inflate = ov.get("inflate", 0.0)
         if not isinstance(inflate, int | float) or inflate < 0:
-            raise _err(file, f"{key}.inflate", f"expected a non-negative length [m], got {inflate!r}")
+            raise config_error(file, f"{key}.inflate", f"expected a non-negative length [m], got {inflate!r}")
         if (a is None) != (b is None) or (a is not None and radius is None):
-            raise _err(file, key, "a full replacement needs all of a, b and radius")
+            raise config_error(file, key, "a full replacement needs all of a, b and radius")
         caps[link] = CapsuleOverride(
             a=a,  # type: ignore[arg-type]
             b=b,  # type: ignore[arg-type]
@@ -178,7 +180,7 @@ def parse_robot_spec(data: dict[str, Any], file: Path) -> RobotSpec:
         )
     sc = data.get("self_collision", {})
     if not isinstance(sc, dict) or set(sc) - {"disable", "enable"}:
-        raise _err(file, "self_collision", "expected a table with keys 'disable' and/or 'enable'")
+        raise config_error(file, "self_collision", "expected a table with keys 'disable' and/or 'enable'")
     return RobotSpec(
         name=data["name"],
         urdf=data["urdf"],

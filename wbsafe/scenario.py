@@ -70,7 +70,9 @@ import pinocchio as pin
 
 from wbsafe.exceptions import ConfigError, MissingExtraError, RobotLoadError
 from wbsafe.robot import Robot
-from wbsafe.robot_spec import _err, read_robot_spec, read_toml
+from wbsafe.robot_spec import config_error as _err
+from wbsafe.robot_spec import parse_floats as _floats
+from wbsafe.robot_spec import read_robot_spec, read_toml
 from wbsafe.sim.motion import MotionModel, MotionParamError, check_motion_params, make_motion
 
 #: Folder of the scenarios shipped with wbsafe.
@@ -303,18 +305,6 @@ def _number(
         lo_s = "-inf" if math.isinf(low) else f"{low:g}"
         raise _err(file, key, f"expected a value in {lo}{lo_s}, {hi_s}{hi}{u}, got {value!r}")
     return v
-
-
-def _floats(file: Path | str, key: str, value: Any, n: int | None = None) -> tuple[float, ...]:
-    """A tuple of finite floats (``n`` of them if given), or ConfigError naming ``key``."""
-    if not isinstance(value, list) or not all(_is_number(v) for v in value):
-        raise _err(file, key, f"expected a list of numbers, got {value!r}")
-    if n is not None and len(value) != n:
-        raise _err(file, key, f"expected {n} numbers, got {len(value)}")
-    out = tuple(float(v) for v in value)
-    if not all(math.isfinite(v) for v in out):
-        raise _err(file, key, f"expected finite numbers, got {value!r}")
-    return out
 
 
 def _string(file: Path | str, key: str, value: Any, choices: Sequence[str] | None = None) -> str:
