@@ -617,7 +617,7 @@ def test_infeasible_scenes_give_a_bounded_command(arms: dict[str, Robot], name: 
         np.testing.assert_array_equal(res.violated, np.nonzero(res.slack[:P] > 1e-9)[0])
         # each softened constraint holds up to its own slack (the relaxed problem was solved);
         # cone methods soften the dr-radius rows (point-estimate CBF, distance grown by
-        # kappa sqrt(tr Sigma_xx)), linear methods their own rows
+        # kappa sqrt(tr Sigma_xx) and the 0.05 m relax margin), linear methods their own rows
         r = own_residuals(fp, res.u)
         rows = filt.relaxation_rows(fp)
         if method in ("drcbf", "drcbf-tight"):
@@ -625,7 +625,7 @@ def test_infeasible_scenes_give_a_bounded_command(arms: dict[str, Robot], name: 
             for i in range(P):
                 o = fp.pairs.obstacle[i]
                 delta = fp.pairs.p[i] - fp.means[o, :3]
-                ds = fp.pairs.d_s[i] + 1.2 * np.sqrt(np.trace(fp.covs[o, :3, :3]))
+                ds = fp.pairs.d_s[i] + 0.05 + 1.2 * np.sqrt(np.trace(fp.covs[o, :3, :3]))
                 c_ref = 2.0 * fp.pairs.J[i].T @ delta
                 d_ref = -2.0 * delta @ fp.means[o, 3:] + 10.0 * (delta @ delta - ds**2)
                 np.testing.assert_allclose(rows.c[i], c_ref, atol=1e-9)

@@ -86,6 +86,18 @@ def test_other_scenario_in_the_same_folder_is_refused(tmp_path):
         run_sweep(SweepSpec("b", ("nominal",), (0.1,), 1), tmp_path, fn=sweep_fakes.fake_task, progress=False)
 
 
+def test_scenario_overrides_keep_the_seeds_and_bind_the_folder(tmp_path):
+    plain = SweepSpec("s", ("nominal",), (0.1,), 3)
+    faulty = SweepSpec("s", ("nominal",), (0.1,), 3, overrides={"sensor.dropout_prob": 0.5})
+    # common random numbers: the faulty sweep meets the fault-free sweep's draws
+    assert [t.seed for t in faulty.tasks()] == [t.seed for t in plain.tasks()]
+    assert all(t.overrides == (("sensor.dropout_prob", 0.5),) for t in faulty.tasks())
+    assert SweepSpec.from_json(json.loads(json.dumps(faulty.to_json()))) == faulty
+    run_sweep(faulty, tmp_path, fn=sweep_fakes.fake_task, progress=False)
+    with pytest.raises(ConfigError, match=r"overrides \{'sensor.dropout_prob': 0.5\}"):
+        run_sweep(plain, tmp_path, fn=sweep_fakes.fake_task, progress=False)
+
+
 def test_killed_sweep_resumes_without_losing_or_repeating_a_trial(tmp_path):
     script = textwrap.dedent(f"""
         import sys

@@ -55,6 +55,8 @@ FloatArray = NDArray[np.float64]
 #: Default safety parameters. ``alpha`` [1/s], ``eps`` (chance level), ``kappa`` (radius
 #: factor of the Wasserstein ball, eq. 10), margins [m].
 DEFAULTS: dict[str, float] = {"alpha": 10.0, "eps": 0.05, "kappa": 1.2}
+#: Safety distance [m] of the softened rows of an infeasible cone method (the dr-radius margin).
+RELAX_MARGIN = 0.05
 
 
 @njit(cache=True)
@@ -269,6 +271,9 @@ class SafetyFilter:
         self_influence_distance: self pairs farther than this are left out [m] (0.1).
         limit_alpha: CBF gain of joint position limits [1/s] (default: ``alpha``).
         relax_weight: penalty of the slack in the relaxed problem (default 1e4).
+        relax_margin: safety distance [m] of the rows a cone method softens when it is
+            infeasible (default 0.05, the ``dr-radius`` margin; see
+            :meth:`relaxation_rows`). Linear methods soften their own rows.
         barrier_options: further keyword arguments of the barrier (e.g.
             ``{"ambiguity": "joint", "tail": "markov"}`` for ``drcbf-tight``).
 
@@ -294,6 +299,7 @@ class SafetyFilter:
         self_influence_distance: float = 0.1,
         limit_alpha: float | None = None,
         relax_weight: float = 1e4,
+        relax_margin: float = RELAX_MARGIN,
         barrier_options: Mapping[str, Any] | None = None,
     ) -> None:
         if method not in BARRIERS:
@@ -316,6 +322,7 @@ class SafetyFilter:
         self.limit_alpha = check_param(owner, "limit_alpha", self.alpha if limit_alpha is None else limit_alpha,
                                        low=0.0, low_open=True, unit="1/s")
         self.relax_weight = check_param(owner, "relax_weight", relax_weight, low=0.0, low_open=True)
+        self.relax_margin = check_param(owner, "relax_margin", relax_margin, low=0.0, unit="m")
         self._weights = self._check_weights(weights)
         self._solver_override = solver
         if isinstance(solver, str):
@@ -359,7 +366,8 @@ class SafetyFilter:
     def params(self) -> dict[str, Any]:
         """The parameters in force (barrier and filter)."""
         return {"method": self.method, **self.barrier.params, "influence_distance": self.influence_distance,
-                "self_margin": self.self_margin, "limit_alpha": self.limit_alpha}
+                "self_margin": self.self_margin, "limit_alpha": self.limit_alpha,
+                "relax_margin": self.relax_margin}
 
     def _solver(self, has_cones: bool) -> SolverBackend:
         s = self._solver_override
@@ -539,8 +547,8 @@ class SafetyFilter:
         """The obstacle constraints that the relaxed problem softens.
 
         A linear method softens its own rows. A cone method softens the point-estimate CBF
-        with the safety distance grown by ``kappa sqrt(tr Sigma_xixi)`` (the ``dr-radius``
-        rows) instead of its cones: minimising the violation of a DR cone is a poor
+        with the safety distance grown by ``kappa sqrt(tr Sigma_xixi)`` and ``relax_margin``
+        (the ``dr-radius`` rows) instead of its cones: minimising the violation of a DR cone is a poor
         command, since its robustness term ``C ||J u - mu_v + alpha delta||`` shrinks when
         the link moves *toward* the obstacle at ``alpha ||delta||``; the linear rows'
         violation only shrinks by moving away from every estimated obstacle.
@@ -550,7 +558,9 @@ class SafetyFilter:
             return cons
         if self._relax_barrier is None:
             kappa = float(getattr(self.barrier, "kappa", DEFAULTS["kappa"]))
-            self._relax_barrier = DrRadiusBarrier(alpha=self.alpha, margin=self.barrier.margin, kappa=kappa)
+            self._relax_barrier = DrRadiusBarrier(
+                alpha=self.alpha, margin=max(self.barrier.margin, self.relax_margin), kappa=kappa
+            )
         p = fp.pairs
         geom = PairGeometry.trusted(p.p, p.J, p.d_s, p.obstacle)
         return self._relax_barrier.constraints_from_arrays(geom, fp.means, fp.covs)

@@ -21,6 +21,7 @@ Design:
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -65,6 +66,7 @@ class Task:
     index: int
     seed: int
     mode: str | None = None
+    overrides: tuple[tuple[str, Any], ...] = ()
 
     @property
     def key(self) -> str:
@@ -90,6 +92,10 @@ class SweepSpec:
         params: parameter grid, e.g. ``{"kappa": (0.5, 1.0, 2.0)}``; every combination
             is a cell. Parameters a method does not use are ignored by it.
         mode: simulation mode override (``kinematic`` / ``mujoco``), or None.
+        overrides: scenario keys set for every trial (dotted keys, as ``wbsafe run
+            --set``), e.g. ``{"sensor.dropout_prob": 0.5}`` for a fault study. They do not
+            enter the seeds: a faulty sweep meets the same obstacles and noise draws as the
+            fault-free one.
     """
 
     scenario: str
@@ -98,6 +104,7 @@ class SweepSpec:
     trials: int
     params: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
     mode: str | None = None
+    overrides: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -116,12 +123,13 @@ class SweepSpec:
         """All trials, ordered trial-major so that a partial sweep covers every cell evenly."""
         out = []
         grid = self.param_grid()
+        overrides = tuple(sorted(self.overrides.items()))
         for i in range(self.trials):
             for sigma in self.sigmas:
                 seed = stable_seed(self.scenario, sigma, i)  # common random numbers across methods
                 for method in self.methods:
                     for params in grid:
-                        out.append(Task(self.scenario, method, float(sigma), params, i, seed, self.mode))
+                        out.append(Task(self.scenario, method, float(sigma), params, i, seed, self.mode, overrides))
         return out
 
     def to_json(self) -> dict[str, Any]:
@@ -133,6 +141,7 @@ class SweepSpec:
             "trials": self.trials,
             "params": {k: list(v) for k, v in self.params.items()},
             "mode": self.mode,
+            "overrides": dict(self.overrides),
         }
 
     @classmethod
@@ -145,6 +154,7 @@ class SweepSpec:
             int(d["trials"]),
             {k: tuple(float(x) for x in v) for k, v in d.get("params", {}).items()},
             d.get("mode"),
+            dict(d.get("overrides", {})),
         )
 
 
@@ -153,8 +163,11 @@ def run_task(task: Task) -> dict[str, Any]:
     from wbsafe.experiments.trial import run_trial
 
     t0 = time.perf_counter()
+    scenario: Any = task.scenario
+    if task.overrides:
+        scenario = _scenario_with_overrides(task.scenario, json.dumps(task.overrides))
     res = run_trial(
-        task.scenario, method=task.method, sigma=task.sigma, seed=task.seed, mode=task.mode, params=dict(task.params)
+        scenario, method=task.method, sigma=task.sigma, seed=task.seed, mode=task.mode, params=dict(task.params)
     )
     row = res.to_row()
     row.update({"key": task.key, "trial": task.index, "cell_params": json.dumps(dict(task.params), sort_keys=True)})
@@ -164,6 +177,15 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- rows file
+@functools.lru_cache(maxsize=8)
+def _scenario_with_overrides(name: str, overrides_json: str) -> Any:
+    """The scenario with the overrides (a JSON list of [key, value]) applied, parsed once
+    per worker process."""
+    from wbsafe.scenario import load_scenario
+
+    return load_scenario(name, dict(json.loads(overrides_json)))
+
+
 def read_rows(out_dir: str | os.PathLike[str], repair: bool = False) -> list[dict[str, Any]]:
     """Rows written so far. A torn last line (interrupted write) is ignored, and with
     ``repair`` cut off the file so that appending continues cleanly.
@@ -308,10 +330,11 @@ def run_sweep(
             old = SweepSpec.from_json(json.loads(spec_path.read_text()))
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
             raise ConfigError(f"{spec_path}: unreadable sweep spec ({e}); remove the folder or pick another") from e
-        if (old.scenario, old.mode) != (spec.scenario, spec.mode):
+        if (old.scenario, old.mode, dict(old.overrides)) != (spec.scenario, spec.mode, dict(spec.overrides)):
             raise ConfigError(
                 f"{spec_path}: this folder holds a sweep of scenario {old.scenario!r} "
-                f"(mode {old.mode}); use another --out for {spec.scenario!r}"
+                f"(mode {old.mode}, overrides {dict(old.overrides)}); use another --out for "
+                f"{spec.scenario!r} (mode {spec.mode}, overrides {dict(spec.overrides)})"
             )
     spec_path.write_text(json.dumps(spec.to_json(), indent=2))
     done_rows = read_rows(out, repair=True)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from wbsafe.exceptions import ParameterError
 from wbsafe.experiments.sweep import SweepSpec, run_sweep, stable_seed
+from wbsafe.scenario import load_scenario, parse_override
 
 
 def _floats(text: str, what: str) -> tuple[float, ...]:
@@ -39,12 +40,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         trials=args.trials,
         params=_params(args.param or []),
         mode=args.mode,
+        overrides=dict(parse_override(o) for o in args.set),
     )
+    if spec.overrides:
+        load_scenario(spec.scenario, dict(spec.overrides))  # a bad key or value fails here, not in a worker
     n_tasks = len(spec.tasks())
     print(
         f"[sweep] {spec.scenario}: {len(spec.methods)} method(s) x {len(spec.sigmas)} sigma(s) x "
         f"{len(spec.param_grid())} parameter set(s) x {spec.trials} trials = {n_tasks} trials, "
-        f"{args.workers} worker(s), executor {args.executor}, out {args.out}",
+        f"{args.workers} worker(s), executor {args.executor}, out {args.out}"
+        + (f", overrides {dict(spec.overrides)}" if spec.overrides else ""),
         flush=True,
     )
     t0 = time.perf_counter()
@@ -74,8 +79,9 @@ def _radius_plot(spec: SweepSpec, out: Path, plot: Callable[..., None]) -> None:
     method = dr[0]
     series = {}
     for sigma in spec.sigmas:
+        scenario = load_scenario(spec.scenario, dict(spec.overrides)) if spec.overrides else spec.scenario
         res = run_trial(
-            spec.scenario, method=method, sigma=sigma, seed=stable_seed(spec.scenario, sigma, 0), mode=spec.mode
+            scenario, method=method, sigma=sigma, seed=stable_seed(spec.scenario, sigma, 0), mode=spec.mode
         )
         r = np.asarray(res.effective_radius, dtype=float)
         if r.ndim > 1:
@@ -100,6 +106,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         action="append",
         metavar="NAME=V1,V2",
         help="sweep a filter parameter (repeatable), e.g. --param kappa=0.5,1,2",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        default=[],
+        help="override a scenario key for every trial, e.g. --set sensor.dropout_prob=0.5 (repeatable; "
+        "TOML values); seeds do not depend on it, so a fault sweep meets the fault-free sweep's draws",
     )
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel workers")
     p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray")
