@@ -198,6 +198,36 @@ def test_missing_measurements_grow_covariance() -> None:
     assert t.last_status is TrackStatus.UPDATED
 
 
+def test_frozen_sensor_repeats_are_rejected_and_grow_covariance() -> None:
+    rng = np.random.default_rng(3)
+    t = ObstacleTracker(0.02, 0.05, accel_std=0.5)
+    stuck_at = np.array([0.4, 0.1, 0.3])
+    t.update(stuck_at + 0.05 * rng.standard_normal(3))
+    t.update(stuck_at)
+    assert t.last_status is TrackStatus.UPDATED
+    traces = [np.trace(t.belief.cov)]
+    for _ in range(10):  # the sensor delivers the same reading again and again
+        t.update(stuck_at.copy())
+        assert t.last_status is TrackStatus.REJECTED_REPEAT
+        traces.append(np.trace(t.belief.cov))
+    assert np.all(np.diff(traces) > 0)
+    # a fresh reading is fused again
+    t.update(stuck_at + 1e-3)
+    assert t.last_status is TrackStatus.UPDATED and np.trace(t.belief.cov) < traces[-1]
+    # with rejection off, the same stream is fused and the covariance shrinks instead
+    u = ObstacleTracker(0.02, 0.05, accel_std=0.5, reject_repeats=False)
+    u.update(stuck_at)
+    first = np.trace(u.belief.cov)
+    for _ in range(10):
+        u.update(stuck_at.copy())
+        assert u.last_status is TrackStatus.UPDATED
+    assert np.trace(u.belief.cov) < first
+    # reset forgets the last reading: the same value initialises again
+    t.reset()
+    t.update(stuck_at)
+    assert t.last_status is TrackStatus.INITIALISED
+
+
 def test_predict_is_update_none() -> None:
     a, b = _twin_trackers()
     np.testing.assert_array_equal(a.predict().cov, b.update(None).cov)

@@ -12,6 +12,11 @@ Policy for bad measurements (every control step calls :meth:`ObstacleTracker.upd
 - Optional chi-square gate (``gate_prob``): a measurement whose innovation Mahalanobis
   distance exceeds the ``gate_prob`` quantile of ``chi2_3`` is rejected, predict only,
   status ``REJECTED_OUTLIER``.
+- Repeat rejection (``reject_repeats``, on by default): a measurement bit-identical to the
+  previous finite one is a stuck (frozen) sensor, not a reading, because a noisy sensor
+  never repeats itself exactly; predict only, status ``REJECTED_REPEAT``, so the
+  covariance grows while the sensor is stuck instead of the belief settling on a stale
+  position with shrinking uncertainty.
 - A measurement of the wrong shape raises :class:`~wbsafe.exceptions.ShapeError`.
 - Before the first finite measurement there is no belief: ``update(None)``, a
   non-finite measurement, :meth:`ObstacleTracker.predict` and
@@ -130,6 +135,8 @@ class TrackStatus(StrEnum):
     """Measurement failed the chi-square gate: predicted only."""
     REJECTED_NONFINITE = "rejected-nonfinite"
     """Measurement contained NaN or inf: predicted only."""
+    REJECTED_REPEAT = "rejected-repeat"
+    """Measurement bit-identical to the previous finite one (stuck sensor): predicted only."""
 
 
 def _check_positive(name: str, value: float, unit: str, allow_zero: bool = False) -> float:
@@ -178,6 +185,8 @@ class ObstacleTracker:
         init_vel_std: Velocity standard deviation of the initial belief [m/s], ``> 0``.
         gate_prob: If given, in (0, 1): measurements whose innovation squared
             Mahalanobis distance exceeds ``chi2.ppf(gate_prob, 3)`` are rejected.
+        reject_repeats: Reject a measurement equal to the previous finite one (a frozen
+            sensor; default True). Turn off for noise-free synthetic measurements.
 
     Attributes:
         last_status: Status of the latest :meth:`update` (``None`` before the first).
@@ -194,6 +203,7 @@ class ObstacleTracker:
         Q: ArrayLike | None = None,
         init_vel_std: float = 1.0,
         gate_prob: float | None = None,
+        reject_repeats: bool = True,
     ) -> None:
         self._dt = _check_positive("dt", dt, "s")
         self._meas_std = _check_positive("meas_std", meas_std, "m")
@@ -225,6 +235,8 @@ class ObstacleTracker:
         self._R3 = kf.R
         self._initialised = False
         self._belief: Belief | None = None
+        self._reject_repeats = bool(reject_repeats)
+        self._last_z: NDArray[np.float64] | None = None
         self.last_status: TrackStatus | None = None
         self.last_nis: float | None = None
 
@@ -271,6 +283,7 @@ class ObstacleTracker:
         """Forget the belief; the next finite measurement initialises again."""
         self._initialised = False
         self._belief = None
+        self._last_z = None
         self.last_status = None
         self.last_nis = None
 
@@ -302,6 +315,11 @@ class ObstacleTracker:
                 # Policy: a non-finite reading is a failed measurement, never filter input.
                 z = None
                 status = TrackStatus.REJECTED_NONFINITE
+            elif self._reject_repeats and self._last_z is not None and np.array_equal(z, self._last_z):
+                z = None
+                status = TrackStatus.REJECTED_REPEAT
+            else:
+                self._last_z = z.copy()
 
         kf = self._kf
         if not self._initialised:
@@ -357,7 +375,7 @@ class ObstacleTrackerBank:
 
     Args:
         n: Number of obstacles, ``>= 1``.
-        dt, meas_std, accel_std, Q, init_vel_std, gate_prob: As for
+        dt, meas_std, accel_std, Q, init_vel_std, gate_prob, reject_repeats: As for
             :class:`ObstacleTracker`, shared by all obstacles.
     """
 
@@ -370,11 +388,13 @@ class ObstacleTrackerBank:
         Q: ArrayLike | None = None,
         init_vel_std: float = 1.0,
         gate_prob: float | None = None,
+        reject_repeats: bool = True,
     ) -> None:
         if isinstance(n, bool) or int(n) != n or n < 1:
             raise ParameterError(f"n (number of obstacles) must be an integer >= 1; got {n!r}")
         self.trackers: list[ObstacleTracker] = [
-            ObstacleTracker(dt, meas_std, accel_std, Q, init_vel_std, gate_prob) for _ in range(int(n))
+            ObstacleTracker(dt, meas_std, accel_std, Q, init_vel_std, gate_prob, reject_repeats)
+            for _ in range(int(n))
         ]
 
     def __len__(self) -> int:

@@ -37,7 +37,8 @@ The layout (defaults in brackets)::
                influence_distance, solver
     [nominal]  controller ["mink" | "placo" | "pinv"], gain [3.0 1/s]
     [tracker]  accel_std | process_std (Q = std^2 I6) | Q (6x6) [accel_std 1.0],
-               init_vel_std [1.0 m/s], gate_prob [none]
+               init_vel_std [1.0 m/s], gate_prob [none],
+               reject_repeats [true: drop a reading equal to the last one]
     [simulation] mode ["kinematic" | "mujoco"], timestep [0.002 s], kv [200]
 
 ``noise_std = 0`` or ``oracle = true`` gives the filter the true obstacle state with zero
@@ -193,6 +194,7 @@ class TrackerSpec:
     Q: tuple[tuple[float, ...], ...] | None = None
     init_vel_std: float = 1.0
     gate_prob: float | None = None
+    reject_repeats: bool = True
 
     def Q_matrix(self) -> np.ndarray | None:
         """The explicit Q (6, 6) if one was given (``Q`` or ``process_std``), else None."""
@@ -639,6 +641,10 @@ def _parse_tracker(file: Path | str, data: Any) -> TrackerSpec:
         kw["gate_prob"] = _number(
             file, "tracker.gate_prob", tbl["gate_prob"], low=0.0, high=1.0, low_open=True, high_open=True
         )
+    if "reject_repeats" in tbl:
+        if not isinstance(tbl["reject_repeats"], bool):
+            raise _err(file, "tracker.reject_repeats", f"expected true or false, got {tbl['reject_repeats']!r}")
+        kw["reject_repeats"] = tbl["reject_repeats"]
     return TrackerSpec(**kw)
 
 

@@ -526,6 +526,7 @@ def run_trial(
                 Q=Q,
                 init_vel_std=tr.init_vel_std,
                 gate_prob=tr.gate_prob,
+                reject_repeats=tr.reject_repeats,
             )
             for _ in range(m)
         ]
