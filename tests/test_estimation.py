@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -95,7 +96,8 @@ def test_white_noise_acceleration_Q_formula() -> None:
             r"accel_std must be a finite number >= 0 \[m/s\^2\]; got -0.5",
         ),
         ({"dt": 0.1, "meas_std": 0.01, "init_vel_std": 0}, r"init_vel_std must be .* > 0"),
-        ({"dt": 0.1, "meas_std": 0.01, "gate_prob": 1.0}, r"gate_prob must be in \(0, 1\); got 1.0"),
+        ({"dt": 0.1, "meas_std": 0.01, "gate_prob": 1.5}, r"gate_prob must be in \(0, 1\] \(1: no gate\); got 1.5"),
+        ({"dt": 0.1, "meas_std": 0.01, "gate_prob": 0.0}, r"gate_prob must be in \(0, 1\]"),
         (
             {"dt": 0.1, "meas_std": 0.01, "accel_std": 1.0, "Q": np.eye(6)},
             "give either accel_std or Q, not both",
@@ -259,6 +261,8 @@ def test_gate_rejects_ten_sigma_outlier() -> None:
     c.update(outlier)
     assert c.last_status is TrackStatus.UPDATED
     assert c.belief.position[0] - before > 3 * np.sqrt(S[0, 0])
+    # gate_prob = 1 is no gate
+    assert ObstacleTracker(0.1, 0.01, gate_prob=1.0).gate_threshold == math.inf
 
 
 def test_nis_of_accepted_update_matches_formula() -> None:

@@ -183,8 +183,9 @@ class ObstacleTracker:
             not given; giving both is an error.
         Q: Full process noise covariance, shape (6, 6), symmetric PSD.
         init_vel_std: Velocity standard deviation of the initial belief [m/s], ``> 0``.
-        gate_prob: If given, in (0, 1): measurements whose innovation squared
-            Mahalanobis distance exceeds ``chi2.ppf(gate_prob, 3)`` are rejected.
+        gate_prob: If given, in (0, 1]: measurements whose innovation squared
+            Mahalanobis distance exceeds ``chi2.ppf(gate_prob, 3)`` are rejected
+            (1: no gate, the same as None).
         reject_repeats: Reject a measurement equal to the previous finite one (a frozen
             sensor; default True). Turn off for noise-free synthetic measurements.
 
@@ -220,9 +221,9 @@ class ObstacleTracker:
             self._gate = math.inf
         else:
             g = float(gate_prob)
-            if not (0.0 < g < 1.0):
-                raise ParameterError(f"gate_prob must be in (0, 1); got {gate_prob!r}")
-            self._gate = float(chi2.ppf(g, 3))
+            if not (0.0 < g <= 1.0):
+                raise ParameterError(f"gate_prob must be in (0, 1] (1: no gate); got {gate_prob!r}")
+            self._gate = math.inf if g == 1.0 else float(chi2.ppf(g, 3))
         self._gate_prob = gate_prob
 
         kf = KalmanFilter(dim_x=6, dim_z=3)

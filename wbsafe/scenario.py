@@ -37,7 +37,7 @@ The layout (defaults in brackets)::
                influence_distance, solver
     [nominal]  controller ["mink" | "placo" | "pinv"], gain [3.0 1/s]
     [tracker]  accel_std | process_std (Q = std^2 I6) | Q (6x6) [accel_std 1.0],
-               init_vel_std [1.0 m/s], gate_prob [none],
+               init_vel_std [1.0 m/s], gate_prob [none; 1 = none],
                reject_repeats [true: drop a reading equal to the last one]
     [simulation] mode ["kinematic" | "mujoco"], timestep [0.002 s], kv [200]
 
@@ -639,7 +639,7 @@ def _parse_tracker(file: Path | str, data: Any) -> TrackerSpec:
         )
     if "gate_prob" in tbl:
         kw["gate_prob"] = _number(
-            file, "tracker.gate_prob", tbl["gate_prob"], low=0.0, high=1.0, low_open=True, high_open=True
+            file, "tracker.gate_prob", tbl["gate_prob"], low=0.0, high=1.0, low_open=True
         )
     if "reject_repeats" in tbl:
         if not isinstance(tbl["reject_repeats"], bool):
