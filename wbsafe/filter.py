@@ -47,7 +47,7 @@ from wbsafe.barriers.base import check_param
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import ParameterError, ShapeError
 from wbsafe.geometry import ObstaclePairs, SelfPairs
-from wbsafe.robot import Robot, as_vector
+from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
 
 FloatArray = NDArray[np.float64]
@@ -432,7 +432,7 @@ class SafetyFilter:
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, Obstacle):
                 raise ParameterError(f"obstacles[{i}] must be a wbsafe.Obstacle, got {type(ob).__name__}")
-        kin = robot.kinematics(qv)
+        kin = KinematicState(robot, qv)  # qv is checked already
         t1 = time.perf_counter()
         if obstacles:
             means = np.array([ob.mean for ob in obstacles])
@@ -513,8 +513,8 @@ class SafetyFilter:
     def _passthrough(self, fp: FilterProblem) -> FloatArray | None:
         """``u_nom`` clipped to the box, if it is optimal and feasible (cheap common case)."""
         un = fp.u_nom
-        x = np.clip(un, fp.lb, fp.ub)
-        if not np.array_equal(x, un) and np.count_nonzero(fp.W - np.diag(np.diag(fp.W))):
+        x = np.minimum(np.maximum(un, fp.lb), fp.ub)
+        if isinstance(self._weights, str) and not (x == un).all():
             return None  # clipping is the box optimum only for a diagonal weight
         if fp.problem.max_violation(x) <= 0.0:
             return x
@@ -541,7 +541,7 @@ class SafetyFilter:
     @staticmethod
     def _clip(x: FloatArray, fp: FilterProblem) -> FloatArray:
         # solvers meet bounds to their tolerance; the command must be within them exactly
-        return np.asarray(np.clip(x, fp.lb, fp.ub))
+        return np.minimum(np.maximum(x, fp.lb), fp.ub)
 
     def relaxation_rows(self, fp: FilterProblem) -> ConstraintBatch:
         """The obstacle constraints that the relaxed problem softens.

@@ -8,6 +8,7 @@ are all built from it here.
 from __future__ import annotations
 
 import functools
+import math
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
@@ -57,7 +58,9 @@ def as_vector(x: Any, n: int, name: str) -> FloatArray:
     arr = np.asarray(x, dtype=float)
     if arr.shape != (n,):
         raise ShapeError(f"{name} must have shape ({n},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    # a finite sum implies finite entries (NaN and inf propagate); only an overflowing
+    # sum needs the element-wise check (this runs on every control step)
+    if not math.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):
         raise NonFiniteError(f"{name} must be finite, got {arr}")
     return arr
 

@@ -3,7 +3,7 @@
 ==========  =======  ==============================================================
 name        cones    use
 ==========  =======  ==============================================================
-cuts        yes      default for cone methods: exact cutting planes on DAQP QPs
+cuts        yes      default for cone methods: SQP on exact tangent cuts, compiled QPs
 clarabel    yes      reference interior-point SOCP solver; relaxed problems
 daqp        no       default for linear methods (dual active set, ~10 µs)
 proxqp      no       ProxSuite's ProxQP, dense

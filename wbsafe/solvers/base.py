@@ -14,6 +14,7 @@ failed solve: it returns a :class:`Solution` with ``found = False`` and a status
 from __future__ import annotations
 
 import abc
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,10 +92,10 @@ class ConicProblem:
         """Number of decision variables."""
         return int(self.q.shape[0])
 
-    @property
+    @functools.cached_property
     def has_cones(self) -> bool:
         """Whether any cone has a nonzero cone part."""
-        return self.A.shape[0] > 0 and self.A.shape[1] > 0 and bool(np.any(self.A) or np.any(self.b))
+        return self.A.shape[0] > 0 and self.A.shape[1] > 0 and bool(self.A.any() or self.b.any())
 
     def as_linear(self) -> tuple[FloatArray, FloatArray]:
         """All constraints as rows ``G x <= h``, for a problem without true cones.

@@ -6,7 +6,8 @@ plane at any point ``x_k``,
     f_i(x_k) + grad f_i(x_k)^T (x - x_k) <= 0,    grad f_i = A_i^T w_i - c_i,  w_i = y_i/||y_i||,
 
 holds for every feasible ``x`` (a cut, an outer approximation). Each round solves one
-small QP (DAQP, ~10 µs) over the box, the linear rows and the cones' cuts at ``x_k``,
+small QP (:mod:`wbsafe.solvers.dual_qp`, a compiled Goldfarb–Idnani dual active-set
+method, so the whole loop is one compiled call) over the box, the linear rows and the cones' cuts at ``x_k``,
 with the cost's Hessian augmented by the cones' curvature
 ``lambda_i A_i^T (I - w_i w_i^T) A_i / ||y_i||`` (``lambda_i`` the QP multiplier of cut i):
 Newton's method on the KKT conditions, so it converges in a few rounds where plain
@@ -19,7 +20,9 @@ the apex ``y = 0``, where the optimum of a braking problem often lies, is differ
 and the cones are tightened by ``tol`` (``d_i - tol``) while iterating, so at exit every
 original cone holds exactly, conservative by at most ``smooth + tol``. Every cut is implied by its cone, so an
 infeasible QP proves the SOCP infeasible. When the round limit is reached the solve
-reports failure and the filter solves its relaxed problem with Clarabel.
+reports failure and the filter solves its relaxed problem with Clarabel. Should the
+compiled QP fail numerically (iteration cap, Hessian not positive definite), the same
+rounds run again with DAQP from Python.
 
 The dense algebra of a round runs in compiled loops: numpy calls cost a few µs each here.
 """
@@ -33,6 +36,10 @@ from numba import njit
 
 from wbsafe.solvers.base import ConicProblem, FloatArray, Solution, SolverBackend, cone_values
 from wbsafe.solvers.daqp_ import solve_qp_daqp
+from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, STATUS_NAMES, solve_qp_dual
+
+#: outcome codes of :func:`_sqp`
+_CONVERGED, _QP_INFEASIBLE, _ROUND_LIMIT, _QP_FAILED = 0, 1, 2, 3
 
 
 @njit(cache=True)
@@ -122,6 +129,45 @@ def _line_search(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: 
     return 1.0  # no decrease found (at the optimum to round-off): take the full step
 
 
+@njit(cache=True)
+def _sqp(
+    P: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray,
+    A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, tol: float, step_tol: float, max_iter: int,
+    smooth: float,
+) -> tuple[int, FloatArray, int, int]:
+    """The SQP rounds in one compiled call; returns ``(outcome, x, rounds, qp_status)``."""
+    k = A.shape[0]
+    n = q.shape[0]
+    r0 = G.shape[0]
+    H = np.empty((n, n))
+    f_qp = np.empty(n)
+    G_qp = np.empty((r0 + k, n))
+    G_qp[:r0] = G
+    h_qp = np.empty(r0 + k)
+    h_qp[:r0] = h
+    x = np.linalg.solve(P, -q)
+    for j in range(n):
+        x[j] = min(max(x[j], lb[j]), ub[j])
+    lam = np.zeros(k)
+    step_norm = np.inf
+    for it in range(1, max_iter + 1):
+        fmax = _linearise(A, b, c, d, x, lam, P, q, H, f_qp, G_qp, h_qp, r0, smooth)
+        if fmax <= tol and step_norm <= step_tol * (1.0 + np.sqrt(x @ x)):
+            return _CONVERGED, x, it - 1, SOLVED
+        x_new, lam_qp, status, _ = solve_qp_dual(H, f_qp, lb, ub, G_qp, h_qp, 0)
+        if status == INFEASIBLE:
+            return _QP_INFEASIBLE, np.zeros(n), it, status
+        if status != SOLVED:
+            return _QP_FAILED, np.zeros(n), it, status
+        for i in range(k):
+            lam[i] = max(lam_qp[2 * n + r0 + i], 0.0)
+        step = x_new - x
+        t = _line_search(P, q, A, b, c, d, x, step, lam, smooth)
+        x = x + t * step
+        step_norm = t * np.sqrt(step @ step)
+    return _ROUND_LIMIT, np.zeros(n), max_iter, SOLVED
+
+
 class CuttingPlaneBackend(SolverBackend):
     """SOCPs by SQP on tangent cuts over DAQP QPs (exact, tightened by ``tol``)."""
 
@@ -135,8 +181,6 @@ class CuttingPlaneBackend(SolverBackend):
         self.max_iter = max_iter
 
     def solve(self, problem: ConicProblem) -> Solution:
-        import daqp
-
         t0 = time.perf_counter()
         P, q, lb, ub = problem.P, problem.q, problem.lb, problem.ub
         A, b, c = problem.A, problem.b, problem.c
@@ -145,13 +189,39 @@ class CuttingPlaneBackend(SolverBackend):
         if k and not problem.has_cones:  # cones without a cone part are linear rows
             G, h = problem.as_linear()
             k = 0
+        G = np.ascontiguousarray(G)
         if not k:
+            x, _, qp_status, it = solve_qp_dual(P, q, lb, ub, G, h, 0)
+            if qp_status in (SOLVED, INFEASIBLE):
+                found = qp_status == SOLVED
+                return Solution(found, x if found else np.zeros(problem.n), STATUS_NAMES[qp_status], self.name, it,
+                                time.perf_counter() - t0)
             found, x, status, it = solve_qp_daqp(P, q, lb, ub, G, h)
             return Solution(found, x, status, self.name, it, time.perf_counter() - t0)
         A = np.ascontiguousarray(A)
         b = np.ascontiguousarray(b)
         c = np.ascontiguousarray(c)
         d = problem.d - self.tol
+        outcome, x, it, qp_status = _sqp(P, q, lb, ub, G, h, A, b, c, d, self.tol, self.step_tol, self.max_iter,
+                                         self.smooth)
+        if outcome == _CONVERGED:
+            return Solution(True, x, "solved", self.name, it, time.perf_counter() - t0)
+        if outcome == _QP_INFEASIBLE:
+            return Solution(False, x, "QP infeasible", self.name, it, time.perf_counter() - t0)
+        if outcome == _ROUND_LIMIT:
+            return Solution(False, x, "round limit", self.name, it, time.perf_counter() - t0)
+        return self._solve_with_daqp(problem, A, b, c, d, t0)
+
+    def _solve_with_daqp(self, problem: ConicProblem, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
+                         t0: float) -> Solution:
+        """The same rounds with DAQP QPs from Python (when the compiled QP failed numerically)."""
+        import daqp
+
+        P, q, lb, ub = problem.P, problem.q, problem.lb, problem.ub
+        G, h = problem.G, problem.h
+        if problem.A.shape[0] and not problem.has_cones:
+            G, h = problem.as_linear()
+        k = A.shape[0]
         n, r0 = problem.n, G.shape[0]
         # QP buffers, rewritten every round: rows = linear rows, then one cut per cone
         H = np.empty((n, n))
