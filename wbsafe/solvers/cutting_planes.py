@@ -145,7 +145,8 @@ def _sqp(
     G_qp[:r0] = G
     h_qp = np.empty(r0 + k)
     h_qp[:r0] = h
-    x = np.linalg.solve(P, -q)
+    x = np.empty(n)
+    x[:] = np.linalg.solve(P, -q)
     for j in range(n):
         x[j] = min(max(x[j], lb[j]), ub[j])
     lam = np.zeros(k)
@@ -161,10 +162,10 @@ def _sqp(
             return _QP_FAILED, np.zeros(n), it, status
         for i in range(k):
             lam[i] = max(lam_qp[2 * n + r0 + i], 0.0)
-        step = x_new - x
+        step: FloatArray = x_new - x
         t = _line_search(P, q, A, b, c, d, x, step, lam, smooth)
         x = x + t * step
-        step_norm = t * np.sqrt(step @ step)
+        step_norm = float(t * np.sqrt(step @ step))
     return _ROUND_LIMIT, np.zeros(n), max_iter, SOLVED
 
 
