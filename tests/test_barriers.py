@@ -334,6 +334,32 @@ def test_single_pair_convenience_matches_batch_and_obstacle_indexing() -> None:
             assert single.residual(u) == pytest.approx(res[i], rel=1e-12, abs=1e-12)
 
 
+@pytest.mark.parametrize(("name", "prm"), ALL_VARIANTS, ids=VARIANT_IDS)
+def test_per_step_path_equals_the_belief_path(name: str, prm: dict[str, Any]) -> None:
+    """``constraints_from_arrays`` (the filter's path; a fused kernel for drcbf-tight)
+    gives the rows of ``constraints``, zero-covariance obstacles and margins included."""
+    rng = np.random.default_rng(17)
+    for margin in (0.0, 0.03):
+        b = make_barrier(name, margin=margin, **prm)
+        beliefs = [Belief(np.r_[rng.normal(size=3), rng.normal(0, 0.3, 3)], random_belief_cov(rng)) for _ in range(4)]
+        beliefs[2] = Belief(beliefs[2].mean, np.zeros((6, 6)))
+        P = 15
+        obstacle = rng.integers(0, 4, P)
+        geom = PairGeometry(rng.normal(size=(P, 3)), rng.normal(size=(P, 3, NV)), rng.uniform(0.05, 0.2, P), obstacle)
+        ref = b.constraints(geom, beliefs)
+        fast = b.constraints_from_arrays(
+            geom, np.array([x.mean for x in beliefs]), np.array([x.cov for x in beliefs])
+        )
+        for field in ("A", "b", "c", "d"):
+            np.testing.assert_allclose(getattr(fast, field), getattr(ref, field), rtol=1e-12, atol=1e-14)
+        # all covariances zero: every row linear, for the tight bound exactly the nominal one
+        zero = [Belief(x.mean, np.zeros((6, 6))) for x in beliefs]
+        ref0 = b.constraints(geom, zero)
+        fast0 = b.constraints_from_arrays(geom, np.array([x.mean for x in zero]), np.zeros((4, 6, 6)))
+        assert fast0.m == ref0.m
+        np.testing.assert_allclose(fast0.d, ref0.d, rtol=1e-12, atol=1e-14)
+
+
 # ---------------------------------------------------------------- formulas
 
 

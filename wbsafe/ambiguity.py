@@ -232,7 +232,9 @@ def _sym3_eig_extremes(S: NDArray[np.float64]) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def _surrogate_kernel(covs: NDArray[np.float64], kappa: float, joint: bool) -> NDArray[np.float64]:
+def surrogate_kernel(covs: NDArray[np.float64], kappa: float, joint: bool) -> NDArray[np.float64]:
+    """Compiled core of :func:`surrogate_arrays`: rows ``r_xi, r_v, lam_xi, lam_v,
+    lam_xi_lo, lam_v_lo`` of a (6, M) array (``covs`` (M, 6, 6) C-contiguous float64)."""
     M = covs.shape[0]
     out = np.empty((6, M))
     for o in range(M):
@@ -268,7 +270,7 @@ def surrogate_arrays(covs: NDArray[np.float64], kappa: float, mode: AmbiguityMod
     Returns:
         Dict with keys ``r_xi, r_v, lam_xi, lam_v, lam_xi_lo, lam_v_lo``, each (M,).
     """
-    out = _surrogate_kernel(np.ascontiguousarray(covs, dtype=np.float64), float(kappa), mode == "joint")
+    out = surrogate_kernel(np.ascontiguousarray(covs, dtype=np.float64), float(kappa), mode == "joint")
     keys = ("r_xi", "r_v", "lam_xi", "lam_v", "lam_xi_lo", "lam_v_lo")
     return {k: out[i] for i, k in enumerate(keys)}
 

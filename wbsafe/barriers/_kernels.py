@@ -71,3 +71,66 @@ def scaled_cones(
         if extra_row:
             b[i, 3] = s * np.sqrt(delta[i, 0] ** 2 + delta[i, 1] ** 2 + delta[i, 2] ** 2)
     return A, b
+
+
+@njit(cache=True)
+def tight_rows(
+    p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], d_s: FloatArray, means: FloatArray,
+    surrogate: FloatArray, alpha: float, margin: float, tau_eps: float, m1: float, m2: float, eps: float,
+    joint: bool, markov: bool,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool]:
+    """Every row of the tight DR-CBF (``drcbf_tight`` module docstring) in one pass.
+
+    ``surrogate`` is :func:`wbsafe.ambiguity.surrogate_kernel`'s (6, M) output. Per
+    obstacle ``C_xi = 2 r_xi + 2 tau sqrt(lam_xi)``, ``C_v = 2 r_v + 2 tau sqrt(lam_v)``,
+    ``T`` by the chosen tail; per pair the nominal row with ``d = d_s + margin``, the cone
+    ``A = C_xi J``, ``b = C_xi (alpha delta - mu_v)`` (+ the row ``C_xi ||delta||`` for the
+    joint ball) and ``d = d_nom - C_v ||delta|| - T`` (per-block) or ``d_nom - T`` (joint).
+    Returns ``(A, b, c, d, any_cone)``; ``any_cone`` is False when every ``C_xi`` is 0.
+    """
+    M = surrogate.shape[1]
+    P = p.shape[0]
+    nv = J.shape[2]
+    m = 4 if joint else 3
+    C_xi = np.empty(M)
+    C_v = np.empty(M)
+    T = np.empty(M)
+    any_cone = False
+    for o in range(M):
+        r_xi, r_v, lam_xi, lam_v = surrogate[0, o], surrogate[1, o], surrogate[2, o], surrogate[3, o]
+        C_xi[o] = 2.0 * r_xi + 2.0 * tau_eps * np.sqrt(lam_xi)
+        C_v[o] = 2.0 * r_v + 2.0 * tau_eps * np.sqrt(lam_v)
+        if markov:
+            T[o] = (r_v * r_v + 3.0 * lam_v) / (alpha * eps)
+        else:
+            T[o] = (r_v * r_v + 2.0 * r_v * np.sqrt(lam_v) * m1 + lam_v * m2) / alpha
+        any_cone = any_cone or C_xi[o] != 0.0
+    A = np.zeros((P, m, nv))
+    b = np.zeros((P, m))
+    c = np.empty((P, nv))
+    d = np.empty(P)
+    for i in range(P):
+        o = obstacle[i]
+        d2 = 0.0
+        dm = 0.0
+        for k in range(3):
+            dk = p[i, k] - means[o, k]
+            d2 += dk * dk
+            dm += dk * means[o, 3 + k]
+            b[i, k] = C_xi[o] * (alpha * dk - means[o, 3 + k])
+            for j in range(nv):
+                A[i, k, j] = C_xi[o] * J[i, k, j]
+        for j in range(nv):
+            acc = 0.0
+            for k in range(3):
+                acc += (p[i, k] - means[o, k]) * J[i, k, j]
+            c[i, j] = 2.0 * acc
+        dist = np.sqrt(d2)
+        ds = d_s[i] + margin
+        d_nom = -2.0 * dm + alpha * d2 - alpha * ds * ds
+        if joint:
+            b[i, 3] = C_xi[o] * dist
+            d[i] = d_nom - T[o]
+        else:
+            d[i] = d_nom - C_v[o] * dist - T[o]
+    return A, b, c, d, any_cone
