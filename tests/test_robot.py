@@ -9,6 +9,7 @@ from pathlib import Path
 
 import coal
 import numpy as np
+import pinocchio as pin
 import pytest
 from scipy.spatial.transform import Rotation
 
@@ -21,6 +22,7 @@ from wbsafe.exceptions import (
     UnknownRobotError,
     WbsafeError,
 )
+from wbsafe.geometry import joint_placements
 from wbsafe.robot import Robot
 
 
@@ -172,7 +174,7 @@ def test_capsule_distance_never_exceeds_true_mesh_distance(robot):
 
 # ----------------------------------------------------------------- Jacobians
 def test_point_jacobians_match_finite_differences(robot, rng):
-    import pinocchio as pin
+
 
     h = 1e-6
     for _ in range(10):
@@ -200,7 +202,7 @@ def test_point_jacobians_match_finite_differences(robot, rng):
 
 
 def test_distance_rate_is_normal_times_point_jacobian(robot, rng):
-    import pinocchio as pin
+
 
     h = 1e-6
     for _ in range(10):
@@ -218,7 +220,7 @@ def test_distance_rate_is_normal_times_point_jacobian(robot, rng):
 
 
 def test_self_pair_gradient_matches_finite_differences(panda, rng):
-    import pinocchio as pin
+
 
     h = 1e-6
     q = panda.random_configuration(rng)
@@ -253,6 +255,37 @@ def test_any_example_robot_data_arm_loads_without_a_spec(erd_robots, rel):
     pairs = st.obstacle_pairs(np.array([[0.3, 0.0, 0.3]]), np.array([0.05]))
     assert pairs.J.shape == (len(robot.capsules), 3, robot.nv)
     assert np.all(np.isfinite(pairs.distance))
+    _compiled_fk_matches_pinocchio(robot, rng)
+
+
+def _compiled_fk_matches_pinocchio(robot: Robot, rng: np.random.Generator) -> None:
+    assert robot._fk_tables is not None
+    for _ in range(50):
+        q = robot.random_configuration(rng)
+        pin.forwardKinematics(robot.model, robot.data, q)
+        np.testing.assert_allclose(joint_placements(q, *robot._fk_tables), np.array(robot.data.oMi), atol=1e-12)
+
+
+def test_compiled_fk_handles_prismatic_unaligned_and_fixed_joints(tmp_path):
+    box = "<collision><geometry><box size='0.05 0.05 0.2'/></geometry></collision>"
+    f = tmp_path / "mixed.urdf"
+    f.write_text(
+        f"<robot name='mixed'><link name='base'>{box}</link><link name='l1'>{box}</link>"
+        f"<link name='l2'>{box}</link><link name='l3'>{box}</link><link name='l4'>{box}</link>"
+        "<joint name='j1' type='revolute'><parent link='base'/><child link='l1'/><origin xyz='0 0 0.1'/>"
+        "<axis xyz='0.6 0 0.8'/><limit lower='-2' upper='2' effort='1' velocity='1'/></joint>"
+        "<joint name='j2' type='prismatic'><parent link='l1'/><child link='l2'/>"
+        "<origin xyz='0.1 0 0.2' rpy='0.3 -0.2 0.1'/><axis xyz='0 1 1'/>"
+        "<limit lower='-0.3' upper='0.3' effort='1' velocity='1'/></joint>"
+        "<joint name='j3' type='continuous'><parent link='l2'/><child link='l3'/><origin xyz='0 0.1 0.1'/>"
+        "<axis xyz='1 0 0'/><limit effort='1' velocity='1'/></joint>"
+        "<joint name='j4' type='fixed'><parent link='l3'/><child link='l4'/><origin xyz='0 0 0.2' rpy='0 0.5 0'/>"
+        "</joint></robot>"
+    )
+    robot = Robot.from_urdf(f)
+    kinds = sorted({robot.model.joints[j].shortname() for j in range(1, robot.model.njoints)})
+    assert len(kinds) >= 3  # unaligned revolute, unaligned prismatic, unbounded revolute
+    _compiled_fk_matches_pinocchio(robot, np.random.default_rng(3))
 
 
 # ----------------------------------------------------------------- bad input

@@ -25,6 +25,75 @@ IntArray = NDArray[np.int64]
 _EPS = 1e-12
 
 
+#: joint kinds of :func:`joint_placements`
+JOINT_FIXED, JOINT_REVOLUTE, JOINT_REVOLUTE_UNBOUNDED, JOINT_PRISMATIC = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def joint_placements(
+    q: FloatArray, parent: IntArray, placement: FloatArray, kind: IntArray, axis: FloatArray, idx_q: IntArray
+) -> FloatArray:
+    """World placements (nj, 4, 4) of the joints at ``q``: forward kinematics of a tree
+    of 1-dof joints (Pinocchio's ``oMi``, in the same order; joint 0 is the universe).
+
+    ``oMi[j] = oMi[parent[j]] placement[j] X_j(q)``, with ``X_j`` a rotation about
+    ``axis[j]`` by ``q[idx_q[j]]`` (revolute), by ``atan2(q[i+1], q[i])`` (unbounded
+    revolute, Pinocchio's (cos, sin) pair), a translation ``axis[j] q[idx_q[j]]``
+    (prismatic) or the identity (fixed).
+    """
+    nj = parent.shape[0]
+    oMi = np.zeros((nj, 4, 4))
+    for i in range(4):
+        oMi[0, i, i] = 1.0
+    X = np.zeros((3, 3))
+    loc = np.zeros((3, 4))
+    for j in range(1, nj):
+        par = oMi[parent[j]]
+        L = placement[j]
+        # local joint motion: rotation X and translation t
+        t0 = 0.0
+        t1 = 0.0
+        t2 = 0.0
+        ax, ay, az = axis[j, 0], axis[j, 1], axis[j, 2]
+        k = kind[j]
+        if k == JOINT_REVOLUTE or k == JOINT_REVOLUTE_UNBOUNDED:
+            if k == JOINT_REVOLUTE:
+                c = np.cos(q[idx_q[j]])
+                s = np.sin(q[idx_q[j]])
+            else:
+                r = np.sqrt(q[idx_q[j]] ** 2 + q[idx_q[j] + 1] ** 2)
+                c = q[idx_q[j]] / r
+                s = q[idx_q[j] + 1] / r
+            v = 1.0 - c
+            X[0, 0] = c + ax * ax * v
+            X[0, 1] = ax * ay * v - az * s
+            X[0, 2] = ax * az * v + ay * s
+            X[1, 0] = ay * ax * v + az * s
+            X[1, 1] = c + ay * ay * v
+            X[1, 2] = ay * az * v - ax * s
+            X[2, 0] = az * ax * v - ay * s
+            X[2, 1] = az * ay * v + ax * s
+            X[2, 2] = c + az * az * v
+        else:
+            for a in range(3):
+                for b in range(3):
+                    X[a, b] = 1.0 if a == b else 0.0
+            if k == JOINT_PRISMATIC:
+                t0, t1, t2 = ax * q[idx_q[j]], ay * q[idx_q[j]], az * q[idx_q[j]]
+        # local placement M = L [X t; 0 1]: rotation L_R X, translation L_R t + L_p
+        for a in range(3):
+            for b in range(3):
+                loc[a, b] = L[a, 0] * X[0, b] + L[a, 1] * X[1, b] + L[a, 2] * X[2, b]
+            loc[a, 3] = L[a, 0] * t0 + L[a, 1] * t1 + L[a, 2] * t2 + L[a, 3]
+        # oMi[j] = oMi[parent] M
+        for a in range(3):
+            for b in range(4):
+                oMi[j, a, b] = par[a, 0] * loc[0, b] + par[a, 1] * loc[1, b] + par[a, 2] * loc[2, b]
+            oMi[j, a, 3] += par[a, 3]
+        oMi[j, 3, 3] = 1.0
+    return oMi
+
+
 @njit(cache=True)
 def capsule_endpoints(oMi: FloatArray, joint: IntArray, ends: FloatArray) -> tuple[FloatArray, FloatArray]:
     """World end points ``a, b`` (K, 3) of capsules given joint placements.

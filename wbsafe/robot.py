@@ -33,10 +33,14 @@ from wbsafe.capsules import (
 )
 from wbsafe.exceptions import NonFiniteError, RobotLoadError, ShapeError, UnknownFrameError
 from wbsafe.geometry import (
+    JOINT_PRISMATIC,
+    JOINT_REVOLUTE,
+    JOINT_REVOLUTE_UNBOUNDED,
     ObstaclePairs,
     SelfPairs,
     capsule_endpoints,
     distance_gradients,
+    joint_placements,
     point_jacobians,
     segment_pairs,
     sphere_pairs,
@@ -413,6 +417,7 @@ class Robot:
 
     def _prepare_capsule_arrays(self) -> None:
         """Per-capsule constants for the per-step kinematics (see :class:`KinematicState`)."""
+        self._fk_tables = _fk_tables(self.model)
         K = len(self.capsules)
         model = self.model
         self._cap_joint = np.zeros(K, dtype=np.int64)
@@ -571,6 +576,54 @@ _SKEW_BASIS = np.array(
 )
 
 
+_REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
+_UNBOUNDED = {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
+_PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
+
+
+def _fk_tables(model: pin.Model) -> tuple[IntArray, FloatArray, IntArray, FloatArray, IntArray] | None:
+    """Tables of :func:`wbsafe.geometry.joint_placements` for ``model``, or None when a
+    joint is not a 1-dof revolute/prismatic one (Pinocchio's placements are used then).
+
+    Each joint's axis is read off Pinocchio itself (the local motion at a test value),
+    so aligned and unaligned joints need no special cases.
+    """
+    nj = model.njoints
+    parent = np.zeros(nj, dtype=np.int64)
+    placement = np.zeros((nj, 4, 4))
+    placement[0] = np.eye(4)
+    kind = np.zeros(nj, dtype=np.int64)
+    axis = np.zeros((nj, 3))
+    idx_q = np.zeros(nj, dtype=np.int64)
+    data = model.createData()
+    for j in range(1, nj):
+        jm = model.joints[j]
+        name = jm.shortname()
+        parent[j] = model.parents[j]
+        L = model.jointPlacements[j]
+        placement[j] = L.homogeneous
+        idx_q[j] = jm.idx_q
+        q = pin.neutral(model)
+        if name in _REVOLUTE:
+            kind[j] = JOINT_REVOLUTE
+            q[jm.idx_q] = 0.5
+        elif name in _UNBOUNDED:
+            kind[j] = JOINT_REVOLUTE_UNBOUNDED
+            q[jm.idx_q], q[jm.idx_q + 1] = np.cos(0.5), np.sin(0.5)
+        elif name in _PRISMATIC:
+            kind[j] = JOINT_PRISMATIC
+            q[jm.idx_q] = 0.5
+        else:
+            return None
+        pin.forwardKinematics(model, data, q)
+        X = L.inverse() * data.liMi[j]  # the joint's own motion at the test value
+        if kind[j] == JOINT_PRISMATIC:
+            axis[j] = X.translation / 0.5
+        else:
+            axis[j] = pin.log3(X.rotation) / 0.5
+    return parent, placement, kind, axis, idx_q
+
+
 class KinematicState:
     """Kinematics of one configuration: capsule end points and the world Jacobian.
 
@@ -593,7 +646,9 @@ class KinematicState:
         model, data = robot.model, robot.data
         pin.computeJointJacobians(model, data, q)
         self.J_world = np.array(data.J)
-        self.a, self.b = capsule_endpoints(np.array(data.oMi), robot._cap_joint, robot._cap_ends_joint)
+        fk = robot._fk_tables
+        oMi = joint_placements(q, *fk) if fk is not None else np.array(data.oMi)
+        self.a, self.b = capsule_endpoints(oMi, robot._cap_joint, robot._cap_ends_joint)
 
     def ee_placement(self) -> pin.SE3:
         """World placement of the end-effector frame."""
