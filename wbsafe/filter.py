@@ -324,6 +324,8 @@ class SafetyFilter:
         self.relax_weight = check_param(owner, "relax_weight", relax_weight, low=0.0, low_open=True)
         self.relax_margin = check_param(owner, "relax_margin", relax_margin, low=0.0, unit="m")
         self._weights = self._check_weights(weights)
+        self._identity = np.eye(robot.nv)
+        self._identity.flags.writeable = False  # shared by every step's FilterProblem
         self._solver_override = solver
         if isinstance(solver, str):
             backend = make_solver(solver)  # an unknown name fails here, not at the first step
@@ -408,7 +410,7 @@ class SafetyFilter:
     def _weight_matrix(self, q: FloatArray) -> FloatArray:
         nv = self.robot.nv
         if self._weights is None:
-            return np.eye(nv)
+            return self._identity
         if isinstance(self._weights, str):
             M = pin.crba(self.robot.model, self.robot.data, q)
             M = np.triu(M) + np.triu(M, 1).T
@@ -465,7 +467,8 @@ class SafetyFilter:
         else:
             G, h = self_G, self_h
             cA, cb, cc, cd = cons.A, cons.b, cons.c, cons.d
-        problem = ConicProblem(P=2.0 * W, q=-2.0 * W @ un, lb=lb, ub=ub, G=G, h=h, A=cA, b=cb, c=cc, d=cd)
+        q_cost = -2.0 * un if self._weights is None else -2.0 * W @ un
+        problem = ConicProblem(P=2.0 * W, q=q_cost, lb=lb, ub=ub, G=G, h=h, A=cA, b=cb, c=cc, d=cd)
         t3 = time.perf_counter()
         fp = FilterProblem(qv, un, W, lb, ub, pairs, cons, sp, self_G, self_h, problem, self._capsule_links,
                            {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}, means, covs)
@@ -493,7 +496,8 @@ class SafetyFilter:
         timings["total"] = t_end - t_start
         margin = -fp.obstacle_constraints.residual(u)
         n_obs = len(fp.pairs)
-        violated = np.nonzero(slack[:n_obs] > 1e-9)[0] if slack.size else np.zeros(0, dtype=np.int64)
+        violated = (np.nonzero(slack[:n_obs] > 1e-9)[0] if status == FilterStatus.RELAXED
+                    else np.zeros(0, dtype=np.int64))
         return FilterResult(
             u=u,
             status=status,

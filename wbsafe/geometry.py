@@ -385,3 +385,32 @@ class SelfPairs:
     def select(self, mask: NDArray[np.bool_] | IntArray) -> SelfPairs:
         """A subset of the pairs (boolean mask or index array)."""
         return SelfPairs(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
+
+
+@njit(cache=True)
+def obstacle_pair_arrays(
+    a: FloatArray, b: FloatArray, radius: FloatArray, use: NDArray[np.bool_], centres: FloatArray,
+    radii: FloatArray, max_distance: float, J_world: FloatArray, support: FloatArray,
+) -> tuple[IntArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`sphere_pairs` and :func:`point_jacobians` of the kept pairs in one call
+    (the per-step path); returns the fields of :class:`ObstaclePairs` in order."""
+    kk, jj, dist, p, n, d_s = sphere_pairs(a, b, radius, use, centres, radii, max_distance)
+    r_link = np.empty(kk.shape[0])
+    for i in range(kk.shape[0]):
+        r_link[i] = radius[kk[i]]
+    return kk, jj, dist, p, n, d_s, r_link, point_jacobians(p, kk, J_world, support)
+
+
+@njit(cache=True)
+def self_pair_arrays(
+    a: FloatArray, b: FloatArray, radius: FloatArray, pairs: IntArray, reach: FloatArray, max_distance: float,
+    J_world: FloatArray, support: FloatArray,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`segment_pairs` and :func:`distance_gradients` in one call; returns the
+    fields of :class:`SelfPairs` in order (``pair`` as rows of ``pairs``)."""
+    rows, p1, p2, dist, n = segment_pairs(a, b, radius, pairs, reach, max_distance)
+    kept = np.empty((rows.shape[0], 2), dtype=np.int64)
+    for i in range(rows.shape[0]):
+        kept[i, 0] = pairs[rows[i], 0]
+        kept[i, 1] = pairs[rows[i], 1]
+    return kept, dist, p1, p2, n, distance_gradients(p1, p2, n, kept, J_world, support)

@@ -39,11 +39,11 @@ from wbsafe.geometry import (
     ObstaclePairs,
     SelfPairs,
     capsule_endpoints,
-    distance_gradients,
     joint_placements,
+    obstacle_pair_arrays,
     point_jacobians,
     segment_pairs,
-    sphere_pairs,
+    self_pair_arrays,
 )
 from wbsafe.robot_spec import (
     CapsuleOverride,
@@ -684,16 +684,11 @@ class KinematicState:
             raise NonFiniteError("obstacle centres and radii must be finite")
         robot = self.robot
         use = robot._cap_use_all if include_fixed else robot._cap_movable
-        kk, jj, dist, p, n, d_s = sphere_pairs(self.a, self.b, robot.capsule_radius, use, C, Rr, float(max_distance))
         return ObstaclePairs(
-            capsule=kk,
-            obstacle=jj,
-            distance=dist,
-            p=p,
-            normal=n,
-            d_s=d_s,
-            radius_link=robot.capsule_radius[kk],
-            J=point_jacobians(p, kk, self.J_world, robot._cap_support),
+            *obstacle_pair_arrays(
+                self.a, self.b, robot.capsule_radius, use, C, Rr, float(max_distance), self.J_world,
+                robot._cap_support,
+            )
         )
 
     def _self_distances(self, pairs: IntArray) -> FloatArray:
@@ -703,9 +698,8 @@ class KinematicState:
     def self_pairs(self, max_distance: float = np.inf) -> SelfPairs:
         """The robot's self-collision pairs (capsule–capsule), within ``max_distance`` [m]."""
         robot = self.robot
-        rows, p1, p2, dist, n = segment_pairs(
-            self.a, self.b, robot.capsule_radius, robot.self_collision_pairs, robot._cap_reach, float(max_distance)
+        pairs, dist, p1, p2, n, grad = self_pair_arrays(
+            self.a, self.b, robot.capsule_radius, robot.self_collision_pairs, robot._cap_reach, float(max_distance),
+            self.J_world, robot._cap_support,
         )
-        pairs = robot.self_collision_pairs[rows]
-        grad = distance_gradients(p1, p2, n, pairs, self.J_world, robot._cap_support)
         return SelfPairs(pair=pairs, distance=dist, p1=p1, p2=p2, normal=n, gradient=grad)

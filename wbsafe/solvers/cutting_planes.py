@@ -130,12 +130,57 @@ def _line_search(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: 
 
 
 @njit(cache=True)
+def _prune_slack_cones(
+    A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, lb: FloatArray, ub: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The cones that some ``x`` in the box could violate (the others are dropped).
+
+    Over the box ``|x_j| <= s_j = max(|lb_j|, |ub_j|)``, ``||A x + b|| - c^T x - d <=
+    ||b|| + sum_j ||A_:j|| s_j + sum_j |c_j| s_j - d``; a cone whose bound is ``<= 0``
+    holds everywhere in the box, so dropping it changes neither the feasible set nor the
+    answer. Typically more than half of the pairs within the influence distance.
+    """
+    k, m, n = A.shape
+    keep = np.zeros(k, dtype=np.bool_)
+    nk = 0
+    for i in range(k):
+        w = -d[i]
+        s = 0.0
+        for r in range(m):
+            s += b[i, r] * b[i, r]
+        w += np.sqrt(s)
+        for j in range(n):
+            sj = max(abs(lb[j]), abs(ub[j]))
+            col = 0.0
+            for r in range(m):
+                col += A[i, r, j] * A[i, r, j]
+            w += (np.sqrt(col) + abs(c[i, j])) * sj
+        if w > 0.0:
+            keep[i] = True
+            nk += 1
+    A2 = np.empty((nk, m, n))
+    b2 = np.empty((nk, m))
+    c2 = np.empty((nk, n))
+    d2 = np.empty(nk)
+    t = 0
+    for i in range(k):
+        if keep[i]:
+            A2[t] = A[i]
+            b2[t] = b[i]
+            c2[t] = c[i]
+            d2[t] = d[i]
+            t += 1
+    return A2, b2, c2, d2
+
+
+@njit(cache=True)
 def _sqp(
     P: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray,
     A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, tol: float, step_tol: float, max_iter: int,
     smooth: float,
 ) -> tuple[int, FloatArray, int, int]:
     """The SQP rounds in one compiled call; returns ``(outcome, x, rounds, qp_status)``."""
+    A, b, c, d = _prune_slack_cones(A, b, c, d, lb, ub)
     k = A.shape[0]
     n = q.shape[0]
     r0 = G.shape[0]
