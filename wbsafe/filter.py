@@ -428,7 +428,7 @@ class SafetyFilter:
         un = np.asarray(u_nom, dtype=float)
         if un.shape != (robot.nv,):
             raise ShapeError(f"u_nom must have shape ({robot.nv},), got {un.shape}")
-        nominal_valid = bool(np.all(np.isfinite(un)))
+        nominal_valid = math.isfinite(un.sum()) or bool(np.all(np.isfinite(un)))
         if not nominal_valid:
             un = np.zeros(robot.nv)
         for i, ob in enumerate(obstacles):
@@ -440,7 +440,8 @@ class SafetyFilter:
             means = np.array([ob.mean for ob in obstacles])
             covs = np.array([ob.cov for ob in obstacles])
             radii = np.array([ob.radius for ob in obstacles])
-            pairs = kin.obstacle_pairs(means[:, :3], radii, max_distance=self.influence_distance, include_fixed=False)
+            # Obstacles are validated at construction: the unchecked path
+            pairs = kin.obstacle_pairs_trusted(np.ascontiguousarray(means[:, :3]), radii, self.influence_distance)
         else:
             means, covs = np.zeros((0, 6)), np.zeros((0, 6, 6))
             pairs = kin.obstacle_pairs(np.zeros((0, 3)), np.zeros(0))
@@ -461,7 +462,8 @@ class SafetyFilter:
         W = self._weight_matrix(qv)
         # a linear method's rows join the linear block; a cone method's rows stay cones
         # (a row whose cone part is zero is still exact as a cone)
-        if cons.m == 0 or not (cons.A.any() or cons.b.any()):  # e.g. a DR method with zero covariance
+        cone_part = cons.m > 0 and bool(cons.A.any() or cons.b.any())
+        if not cone_part:  # e.g. a DR method with zero covariance
             G, h = np.vstack((self_G, -cons.c)), np.concatenate((self_h, cons.d))
             cA, cb, cc, cd = cons.A[:0], cons.b[:0], cons.c[:0], cons.d[:0]
         else:
@@ -469,6 +471,7 @@ class SafetyFilter:
             cA, cb, cc, cd = cons.A, cons.b, cons.c, cons.d
         q_cost = -2.0 * un if self._weights is None else -2.0 * W @ un
         problem = ConicProblem(P=2.0 * W, q=q_cost, lb=lb, ub=ub, G=G, h=h, A=cA, b=cb, c=cc, d=cd)
+        problem.__dict__["has_cones"] = cone_part  # known by construction (a cached property)
         t3 = time.perf_counter()
         fp = FilterProblem(qv, un, W, lb, ub, pairs, cons, sp, self_G, self_h, problem, self._capsule_links,
                            {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}, means, covs)

@@ -691,6 +691,17 @@ class KinematicState:
             )
         )
 
+    def obstacle_pairs_trusted(self, centres: FloatArray, radii: FloatArray, max_distance: float) -> ObstaclePairs:
+        """:meth:`obstacle_pairs` of movable capsules for inputs already validated (C-contiguous
+        float64 (m, 3) centres and (m,) radii, finite): the safety filter's per-step path."""
+        robot = self.robot
+        return ObstaclePairs(
+            *obstacle_pair_arrays(
+                self.a, self.b, robot.capsule_radius, robot._cap_movable, centres, radii, float(max_distance),
+                self.J_world, robot._cap_support,
+            )
+        )
+
     def _self_distances(self, pairs: IntArray) -> FloatArray:
         r = self.robot
         return segment_pairs(self.a, self.b, r.capsule_radius, pairs, r._cap_reach, np.inf)[3]
