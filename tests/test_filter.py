@@ -614,7 +614,7 @@ def test_infeasible_scenes_give_a_bounded_command(arms: dict[str, Robot], name: 
         P, S = len(fp.pairs), len(fp.self_h)
         assert res.violated.size > 0 and np.all((res.violated >= 0) & (res.violated < P))
         assert res.slack.shape == (P + S,) and np.all(res.slack >= 0.0)
-        np.testing.assert_array_equal(res.violated, np.nonzero(res.slack[:P] > 1e-9)[0])
+        np.testing.assert_array_equal(res.violated, np.nonzero(res.pair_margin < -1e-9)[0])
         # each softened constraint holds up to its own slack (the relaxed problem was solved);
         # cone methods soften the dr-radius rows (point-estimate CBF, distance grown by
         # kappa sqrt(tr Sigma_xx) and the 0.05 m relax margin), linear methods their own rows

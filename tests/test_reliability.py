@@ -97,9 +97,10 @@ def test_solve_is_always_finite_bounded_and_truthful(scene):
     if res.status == FilterStatus.SOLVED:
         assert viol <= 1e-6, viol  # "solved" means every stacked constraint holds
     elif res.status == FilterStatus.RELAXED:
-        # relaxed: the hard problem was infeasible, slack was needed somewhere
-        assert res.slack.size and float(np.max(res.slack)) > 0.0
+        # relaxed: the hard problem was infeasible, so no command satisfies every stacked
+        # constraint strictly, and the violated pairs are the ones whose constraint fails
         assert viol > -1e-9
+        np.testing.assert_array_equal(res.violated, np.nonzero(res.pair_margin < -1e-9)[0])
     else:
         assert res.status == FilterStatus.FALLBACK
         np.testing.assert_array_equal(res.u, np.clip(np.zeros(robot.nv), fp.lb, fp.ub))

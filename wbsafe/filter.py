@@ -16,7 +16,7 @@ Infeasibility is a normal event (policy, always a finite command):
 - ``solved``: the problem was solved as posed;
 - ``relaxed``: it was infeasible; every obstacle and self-collision constraint got a
   non-negative slack with a heavy penalty (``relax_weight``), box bounds stay hard, and
-  the pairs with positive slack are reported as violated. For the cone methods the
+  the pairs whose own constraint fails at the command are reported as violated. For the cone methods the
   softened obstacle constraints are the point-estimate CBF rows with the safety distance
   grown by ``kappa sqrt(tr Sigma_xixi)`` (see :meth:`SafetyFilter.relaxation_rows`): the
   least-violating command of a DR cone can move a link toward the obstacle;
@@ -213,7 +213,10 @@ class FilterResult:
         active: (P,) pairs whose constraint is active (margin below ``1e-6``).
         slack: (P + s,) slacks of the relaxed problem (zeros unless ``relaxed``),
             obstacle pairs first, then self-collision pairs.
-        violated: indices of the obstacle pairs whose constraint needed slack.
+        violated: indices of the obstacle pairs whose own constraint fails at ``u``
+            (``pair_margin < -1e-9``; empty when ``solved``). For a cone method in the
+            ``relaxed`` case this is the truth about the method's constraints, while
+            ``slack`` is about the softened rows (see :meth:`SafetyFilter.relaxation_rows`).
         self_margin: (s,) margin of each self-collision row at ``u``.
         nominal_valid: False when ``u_nom`` was non-finite and replaced by zeros.
         iterations: solver iterations (cutting planes: outer rounds).
@@ -498,8 +501,7 @@ class SafetyFilter:
         timings["solve"] = t_end - t_solve
         timings["total"] = t_end - t_start
         margin = -fp.obstacle_constraints.residual(u)
-        n_obs = len(fp.pairs)
-        violated = (np.nonzero(slack[:n_obs] > 1e-9)[0] if status == FilterStatus.RELAXED
+        violated = (np.nonzero(margin < -1e-9)[0] if status != FilterStatus.SOLVED
                     else np.zeros(0, dtype=np.int64))
         return FilterResult(
             u=u,
