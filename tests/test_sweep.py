@@ -139,6 +139,8 @@ def test_wilson_interval_numbers():
     assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
     lo, hi = wilson_interval(1000, 1000)
     assert hi == 1.0 and lo == pytest.approx(0.99617, abs=1e-4)
+    for n in range(1, 40):  # exact ends whatever n (round-off once left 5.6e-17 at n = 3)
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
 
 
 def test_summary_rates_sum_to_one_and_intervals_contain_them(tmp_path):
