@@ -522,7 +522,7 @@ def test_daqp_agrees_with_proxqp_and_clarabel(arms: dict[str, Robot], method: st
         for _ in range(60):
             sc = random_scene(robot, rng, method)
             a = default.solve(sc.q, sc.u_nom, sc.obstacles)
-            if a.status != FilterStatus.SOLVED or a.solver != "daqp":
+            if a.status != FilterStatus.SOLVED or a.solver != "dual":
                 continue
             for s, f in filters.items():
                 b = f.solve(sc.q, sc.u_nom, sc.obstacles)
@@ -718,8 +718,8 @@ def test_solver_choice(ur3: Robot) -> None:
     fp = SafetyFilter(ur3, "nominal").build(q, np.zeros(6), [ob])
     i = int(np.argmin(fp.pairs.distance))
     u_nom = -2.0 * unit(fp.pairs.J[i].T @ fp.pairs.normal[i])  # into the obstacle
-    # defaults: cuts for cone methods, daqp for linear ones; names can be forced
-    for method, default in (("drcbf-tight", "cuts"), ("nominal", "daqp"), ("dr-radius", "daqp")):
+    # defaults: cuts for cone methods, dual for linear ones; names can be forced
+    for method, default in (("drcbf-tight", "cuts"), ("nominal", "dual"), ("dr-radius", "dual")):
         res = SafetyFilter(ur3, method).solve(q, u_nom, [ob])
         assert res.solver == default, method
     for method, forced in (
@@ -727,12 +727,13 @@ def test_solver_choice(ur3: Robot) -> None:
         ("nominal", "proxqp"),
         ("nominal", "clarabel"),
         ("nominal", "cuts"),
+        ("nominal", "daqp"),
     ):
         res = SafetyFilter(ur3, method, solver=forced).solve(q, u_nom, [ob])
         assert res.solver == forced and res.status == FilterStatus.SOLVED, (method, forced)
     with pytest.raises(ParameterError, match=r"unknown solver 'gurobi'; expected one of \['cuts', 'clarabel'"):
         SafetyFilter(ur3, solver="gurobi").solve(q, u_nom, [ob])
-    for linear_only in ("daqp", "proxqp"):
+    for linear_only in ("dual", "daqp", "proxqp"):
         with pytest.raises(
             ParameterError, match=rf"solver '{linear_only}' cannot handle the cones of method 'drcbf-tight'"
         ):
@@ -793,7 +794,7 @@ def test_timings_are_complete_and_consistent(ur3: Robot) -> None:
     cases = [
         (SafetyFilter(ur3, "nominal"), np.zeros(6), [], "passthrough"),
         (SafetyFilter(ur3, "drcbf-tight"), np.zeros(6), [near], "cuts"),
-        (SafetyFilter(ur3, "nominal"), np.zeros(6), [Obstacle(np.r_[ee, 0, 0, 0], COV, 0.2)], "daqp"),
+        (SafetyFilter(ur3, "nominal"), np.zeros(6), [Obstacle(np.r_[ee, 0, 0, 0], COV, 0.2)], "dual"),
     ]
     for filt, u_nom, obs, solver in cases:
         res: FilterResult = filt.solve(q, u_nom, obs)

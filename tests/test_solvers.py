@@ -29,7 +29,7 @@ def linear_only(p: ConicProblem) -> ConicProblem:
 
 
 def test_registry():
-    assert set(available_solvers()) == {"cuts", "clarabel", "daqp", "proxqp"}
+    assert set(available_solvers()) == {"cuts", "clarabel", "dual", "daqp", "proxqp"}
     with pytest.raises(ParameterError, match=r"unknown solver 'gurobi'; expected one of \['cuts'"):
         make_solver("gurobi")
 
@@ -38,7 +38,7 @@ def test_qp_backends_agree():
     rng = np.random.default_rng(0)
     for _ in range(30):
         prob = linear_only(random_problem(rng))
-        sols = {name: make_solver(name).solve(prob) for name in ("daqp", "proxqp", "clarabel", "cuts")}
+        sols = {name: make_solver(name).solve(prob) for name in ("dual", "daqp", "proxqp", "clarabel", "cuts")}
         assert all(s.found for s in sols.values()), {k: s.status for k, s in sols.items()}
         ref = sols["clarabel"].x
         for name, s in sols.items():

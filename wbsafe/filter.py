@@ -267,7 +267,7 @@ class SafetyFilter:
         weights: cost weight: None (identity), (nv,) diagonal weights, or ``"inertia"``
             (the joint-space inertia matrix at ``q``).
         solver: backend name or instance; None picks ``cuts`` for cone methods and
-            ``daqp`` for linear ones. ``FilterResult.solver`` reports which ran.
+            ``dual`` for linear ones. ``FilterResult.solver`` reports which ran.
         self_collision: add self-collision rows (default True).
         self_alpha: CBF gain of self-collision rows [1/s] (default: ``alpha``).
         self_margin: distance kept between capsules [m] (default 0.01).
@@ -339,7 +339,7 @@ class SafetyFilter:
             raise ParameterError(f"solver must be a name, a SolverBackend or None; got {type(solver).__name__}")
         self._relaxed_solver = make_solver("clarabel")
         self._relax_barrier: Barrier | None = None
-        self._qp_relaxed_solver = make_solver("daqp")
+        self._qp_relaxed_solver = make_solver("dual")
         self._solver_cache: dict[str, SolverBackend] = {}
         self._capsule_links = [c.link for c in robot.capsules]
         self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi = self._limit_indices()
@@ -378,7 +378,7 @@ class SafetyFilter:
         s = self._solver_override
         if isinstance(s, SolverBackend):
             return s
-        name = s if s is not None else ("cuts" if has_cones else "daqp")
+        name = s if s is not None else ("cuts" if has_cones else "dual")
         if name not in self._solver_cache:
             self._solver_cache[name] = make_solver(name)
         backend = self._solver_cache[name]
@@ -617,7 +617,7 @@ class SafetyFilter:
     def _solve_relaxed(self, fp: FilterProblem) -> tuple[FloatArray, FloatArray, str, int] | None:
         """Solve :meth:`relaxed_problem` (a QP); None if every backend fails."""
         relaxed = self.relaxed_problem(fp)
-        # the relaxed problem is a QP: DAQP, and Clarabel if DAQP fails numerically
+        # the relaxed problem is a QP: the compiled dual QP (DAQP inside if it fails numerically), then Clarabel
         backends = (self._qp_relaxed_solver, self._relaxed_solver)
         for backend in backends:
             try:

@@ -5,7 +5,8 @@ name        cones    use
 ==========  =======  ==============================================================
 cuts        yes      default for cone methods: SQP on exact tangent cuts, compiled QPs
 clarabel    yes      reference interior-point SOCP solver; relaxed problems
-daqp        no       default for linear methods (dual active set, ~10 µs)
+dual        no       default for linear methods: compiled Goldfarb–Idnani dual QP
+daqp        no       DAQP (dual active set in C); the relaxed problems' QP
 proxqp      no       ProxSuite's ProxQP, dense
 ==========  =======  ==============================================================
 """
@@ -17,11 +18,13 @@ from wbsafe.solvers.base import ConicProblem, Solution, SolverBackend
 from wbsafe.solvers.clarabel_ import ClarabelBackend
 from wbsafe.solvers.cutting_planes import CuttingPlaneBackend
 from wbsafe.solvers.daqp_ import DaqpBackend
+from wbsafe.solvers.dual_qp import DualQpBackend
 from wbsafe.solvers.proxqp_ import ProxqpBackend
 
 SOLVERS: dict[str, type[SolverBackend]] = {
     "cuts": CuttingPlaneBackend,
     "clarabel": ClarabelBackend,
+    "dual": DualQpBackend,
     "daqp": DaqpBackend,
     "proxqp": ProxqpBackend,
 }

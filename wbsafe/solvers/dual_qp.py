@@ -25,10 +25,12 @@ Multipliers are returned for every row in the order (lower bounds, upper bounds,
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numba import njit
 
-from wbsafe.solvers.base import FloatArray
+from wbsafe.solvers.base import ConicProblem, FloatArray, Solution, SolverBackend
 
 #: status codes of :func:`solve_qp_dual`
 SOLVED = 0
@@ -250,3 +252,27 @@ def solve_qp_dual(
                     b = J[i, j + 1]
                     J[i, j] = c * a + s * b
                     J[i, j + 1] = -s * a + c * b
+
+
+class DualQpBackend(SolverBackend):
+    """Pure QPs (no cones) with :func:`solve_qp_dual`; DAQP when it fails numerically."""
+
+    name = "dual"
+    supports_cones = False
+
+    def solve(self, problem: ConicProblem) -> Solution:
+        t0 = time.perf_counter()
+        if problem.has_cones:
+            return Solution(False, np.zeros(problem.n), "has cones (QP backend)", self.name, 0, 0.0)
+        G, h = problem.as_linear()
+        x, _, status, it = solve_qp_dual(problem.P, problem.q, problem.lb, problem.ub, np.ascontiguousarray(G),
+                                         np.ascontiguousarray(h), 0)
+        if status in (SOLVED, INFEASIBLE):
+            found = status == SOLVED
+            return Solution(found, x if found else np.zeros(problem.n), STATUS_NAMES[status], self.name, it,
+                            time.perf_counter() - t0)
+        from wbsafe.solvers.daqp_ import solve_qp_daqp
+
+        found, x, st, it = solve_qp_daqp(problem.P, problem.q, problem.lb, problem.ub, G, h)
+        return Solution(found, x, f"{st} (DAQP after: {STATUS_NAMES[status]})", self.name, it,
+                        time.perf_counter() - t0)
