@@ -3,6 +3,12 @@ steps each method spent relaxed (its own constraints infeasible), and the per-st
 violation frequency under the true obstacle state against eps.
 
     python tools/study_report.py out/study/panda-crossing [--eps 0.05]
+
+Several folders (e.g. a kappa sweep of the DR methods and a margin sweep of
+fixed-margin) are summarised together into ``--out``, so that one collision-vs-stuck
+plot holds every method's curve::
+
+    python tools/study_report.py out/tradeoff-kappa out/tradeoff-margin --out out/tradeoff
 """
 
 from __future__ import annotations
@@ -16,11 +22,16 @@ from wbsafe.experiments.sweep import read_rows
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("folder")
+    ap.add_argument("folders", nargs="+")
     ap.add_argument("--eps", type=float, default=0.05)
+    ap.add_argument("--out", default=None, help="where the summary goes (default: the only folder)")
+    ap.add_argument("--title", default=None)
     args = ap.parse_args()
-    rows = read_rows(args.folder)
-    write_summary(rows, args.folder, title=args.folder)
+    if len(args.folders) > 1 and args.out is None:
+        ap.error("give --out when summarising several folders")
+    out = args.out or args.folders[0]
+    rows = [r for f in args.folders for r in read_rows(f)]
+    write_summary(rows, out, title=args.title or out)
     print(to_markdown(summarize(rows)))
     agg: dict[tuple[str, float], list[float]] = defaultdict(lambda: [0.0, 0.0, 0.0, 0.0])
     for r in rows:

@@ -122,6 +122,7 @@ def to_markdown(cells: Sequence[CellSummary], title: str = "") -> str:
 def write_summary(rows: Sequence[Mapping[str, Any]], out_dir: str | Path, title: str = "") -> list[CellSummary]:
     """Write ``summary.md``, ``summary.json`` and the plots into ``out_dir``."""
     out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     cells = summarize(rows)
     (out / "summary.md").write_text(to_markdown(cells, title))
     (out / "summary.json").write_text(json.dumps([asdict(c) for c in cells], indent=2, allow_nan=True))
