@@ -73,7 +73,7 @@ def _radius_plot(spec: SweepSpec, out: Path, plot: Callable[..., None]) -> None:
 
     from wbsafe.experiments.trial import run_trial
 
-    dr = [m for m in spec.methods if m in ("drcbf-tight", "drcbf", "dr-radius")]
+    dr = [m for m in ("drcbf-tight", "drcbf", "dr-radius") if m in spec.methods]  # the tight bound first
     if not dr:
         return
     method = dr[0]
