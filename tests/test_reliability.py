@@ -1,7 +1,7 @@
 """Reliability of SafetyFilter.solve under hostile input (hypothesis) and determinism.
 
-CI runs a bounded number of examples; a longer profile:
-    HYPOTHESIS_PROFILE=long python -m pytest -q tests/test_reliability.py
+CI runs a bounded number of examples (25 per method); a longer profile:
+    HYPOTHESIS_PROFILE=long python -m pytest -q -s tests/test_reliability.py   (1000 examples per method)
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from hypothesis import strategies as st
 from wbsafe import FilterStatus, Obstacle, Robot, SafetyFilter
 from wbsafe.barriers import BARRIERS
 
-settings.register_profile("ci", max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-settings.register_profile("long", max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("ci", max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("long", max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 ROBOTS = ["panda", "ur3", "ur5"]
@@ -77,13 +77,13 @@ def scenes(draw):
     u_nom = {"zero": np.zeros(robot.nv), "small": rng.normal(scale=0.5, size=robot.nv),
              "huge": rng.normal(scale=1e6, size=robot.nv), "nan": np.full(robot.nv, np.nan),
              "inf": np.r_[np.inf, np.zeros(robot.nv - 1)]}[u_kind]
-    method = draw(st.sampled_from(METHODS))
-    return robot, method, q, u_nom, obstacles
+    return robot, q, u_nom, obstacles
 
 
-@given(scenes())
-def test_solve_is_always_finite_bounded_and_truthful(scene):
-    robot, method, q, u_nom, obstacles = scene
+@pytest.mark.parametrize("method", METHODS)  # each method its own examples (a drawn method was skewed)
+@given(scene=scenes())
+def test_solve_is_always_finite_bounded_and_truthful(method, scene):
+    robot, q, u_nom, obstacles = scene
     f = SafetyFilter(robot, method=method)
     res = f.solve(q, u_nom, obstacles)
     COUNTS[method] = COUNTS.get(method, 0) + 1
@@ -130,3 +130,12 @@ def test_bit_identical_commands_across_runs_and_processes(method):
             f"sys.stdout.write(t._u_sequence({method!r}).hex())")
     other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
     assert bytes.fromhex(other.stdout) == here
+
+
+def test_every_method_met_hostile_scenes():
+    """Runs after the property test (file order): every method got examples; the counts
+    are printed for the record (``-s``)."""
+    if not COUNTS:
+        pytest.skip("the property test did not run in this session (selected out)")
+    print(f"\nhypothesis examples per method: {dict(sorted(COUNTS.items()))}, total {sum(COUNTS.values())}")
+    assert set(COUNTS) == set(METHODS)
