@@ -230,6 +230,37 @@ def test_frozen_sensor_repeats_are_rejected_and_grow_covariance() -> None:
     assert t.last_status is TrackStatus.INITIALISED
 
 
+def test_track_started_on_an_outlier_restarts_after_consecutive_rejections() -> None:
+    rng = np.random.default_rng(5)
+    truth = np.array([0.3, 0.2, 0.5])
+    t = ObstacleTracker(0.02, 0.05, accel_std=0.5, gate_prob=0.999)
+    t.update(truth + np.array([0.5, 0.0, 0.0]))  # the first reading is a 10-sigma outlier
+    assert t.last_status is TrackStatus.INITIALISED
+    statuses = []
+    for _ in range(3):
+        t.update(truth + 0.05 * rng.standard_normal(3))
+        statuses.append(t.last_status)
+    assert statuses == [TrackStatus.REJECTED_OUTLIER, TrackStatus.REJECTED_OUTLIER, TrackStatus.REINITIALISED]
+    assert np.linalg.norm(t.belief.position - truth) < 0.2
+    t.update(truth + 0.05 * rng.standard_normal(3))
+    assert t.last_status is TrackStatus.UPDATED
+    # without re-initialisation the track stays on the outlier longer (until its growing
+    # covariance lets the gate pass a true reading)
+    u = ObstacleTracker(0.02, 0.05, accel_std=0.5, gate_prob=0.999, reinit_after=None)
+    u.update(truth + np.array([0.5, 0.0, 0.0]))
+    for _ in range(3):
+        u.update(truth + 0.05 * rng.standard_normal(3))
+        assert u.last_status is TrackStatus.REJECTED_OUTLIER
+    # a lone outlier between good readings is rejected and does not restart the track
+    w = ObstacleTracker(0.02, 0.05, accel_std=0.5, gate_prob=0.999)
+    for i in range(12):
+        y = truth + (np.array([0.5, 0.0, 0.0]) if i in (4, 8) else 0.05 * rng.standard_normal(3))
+        w.update(y)
+        assert w.last_status is not TrackStatus.REINITIALISED
+    with pytest.raises(ParameterError, match="reinit_after must be an integer >= 1 or None"):
+        ObstacleTracker(0.02, 0.05, reinit_after=0)
+
+
 def test_predict_is_update_none() -> None:
     a, b = _twin_trackers()
     np.testing.assert_array_equal(a.predict().cov, b.update(None).cov)

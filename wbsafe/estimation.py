@@ -11,7 +11,10 @@ Policy for bad measurements (every control step calls :meth:`ObstacleTracker.upd
   ``REJECTED_NONFINITE``; it never reaches the filter state.
 - Optional chi-square gate (``gate_prob``): a measurement whose innovation Mahalanobis
   distance exceeds the ``gate_prob`` quantile of ``chi2_3`` is rejected, predict only,
-  status ``REJECTED_OUTLIER``.
+  status ``REJECTED_OUTLIER``. After ``reinit_after`` gate rejections in a row the track
+  starts again from the latest measurement (status ``REINITIALISED``): consecutive
+  rejections mean the belief, not the sensor, is wrong (e.g. a track initialised on an
+  outlier would otherwise reject every true reading after it).
 - Repeat rejection (``reject_repeats``, on by default): a measurement bit-identical to the
   previous finite one is a stuck (frozen) sensor, not a reading, because a noisy sensor
   never repeats itself exactly; predict only, status ``REJECTED_REPEAT``, so the
@@ -133,6 +136,8 @@ class TrackStatus(StrEnum):
     """No measurement (``None``): predicted only."""
     REJECTED_OUTLIER = "rejected-outlier"
     """Measurement failed the chi-square gate: predicted only."""
+    REINITIALISED = "reinitialised"
+    """``reinit_after`` gate rejections in a row: the belief restarted from this measurement."""
     REJECTED_NONFINITE = "rejected-nonfinite"
     """Measurement contained NaN or inf: predicted only."""
     REJECTED_REPEAT = "rejected-repeat"
@@ -188,6 +193,8 @@ class ObstacleTracker:
             (1: no gate, the same as None).
         reject_repeats: Reject a measurement equal to the previous finite one (a frozen
             sensor; default True). Turn off for noise-free synthetic measurements.
+        reinit_after: Consecutive gate rejections after which the track restarts from
+            the latest measurement (default 3; None: never). Only with a gate.
 
     Attributes:
         last_status: Status of the latest :meth:`update` (``None`` before the first).
@@ -205,8 +212,14 @@ class ObstacleTracker:
         init_vel_std: float = 1.0,
         gate_prob: float | None = None,
         reject_repeats: bool = True,
+        reinit_after: int | None = 3,
     ) -> None:
         self._dt = _check_positive("dt", dt, "s")
+        if reinit_after is not None and (isinstance(reinit_after, bool) or int(reinit_after) != reinit_after
+                                         or reinit_after < 1):
+            raise ParameterError(f"reinit_after must be an integer >= 1 or None; got {reinit_after!r}")
+        self._reinit_after = None if reinit_after is None else int(reinit_after)
+        self._rejections = 0
         self._meas_std = _check_positive("meas_std", meas_std, "m")
         self._init_vel_std = _check_positive("init_vel_std", init_vel_std, "m/s")
         if Q is not None and accel_std is not None:
@@ -285,8 +298,22 @@ class ObstacleTracker:
         self._initialised = False
         self._belief = None
         self._last_z = None
+        self._rejections = 0
         self.last_status = None
         self.last_nis = None
+
+    def _initialise(self, z: NDArray[np.float64]) -> None:
+        """Belief ``(z, 0)`` with covariance ``diag(R, init_vel_std^2 I)``."""
+        x0 = np.zeros((6, 1))
+        x0[:3, 0] = z
+        p0 = np.zeros((6, 6))
+        p0[:3, :3] = self._R3
+        p0[3:, 3:] = self._init_vel_std**2 * np.eye(3)
+        self._kf.x = x0
+        self._kf.P = p0
+        self._initialised = True
+        self.last_nis = None
+        self._rejections = 0
 
     def predict(self) -> Belief:
         """Advance one step without a measurement (same as ``update(None)``)."""
@@ -330,15 +357,7 @@ class ObstacleTracker:
                     f"ObstacleTracker has no belief yet: the first update needs a finite "
                     f"measurement of shape (3,); got {got}"
                 )
-            x0 = np.zeros((6, 1))
-            x0[:3, 0] = z
-            p0 = np.zeros((6, 6))
-            p0[:3, :3] = self._R3
-            p0[3:, 3:] = self._init_vel_std**2 * np.eye(3)
-            kf.x = x0
-            kf.P = p0
-            self._initialised = True
-            self.last_nis = None
+            self._initialise(z)
             status = TrackStatus.INITIALISED
         else:
             kf.predict()
@@ -352,9 +371,15 @@ class ObstacleTracker:
                 self.last_nis = nis
                 if nis > self._gate:
                     status = TrackStatus.REJECTED_OUTLIER
+                    self._rejections += 1
+                    if self._reinit_after is not None and self._rejections >= self._reinit_after:
+                        self._initialise(z)  # the belief is what is wrong: start again from z
+                        self.last_nis = nis
+                        status = TrackStatus.REINITIALISED
                 else:
                     kf.update(z)
                     status = TrackStatus.UPDATED
+                    self._rejections = 0
             elif z is not None:
                 kf.update(z)
                 # filterpy keeps the innovation y and inv(S) of this update.
@@ -376,7 +401,7 @@ class ObstacleTrackerBank:
 
     Args:
         n: Number of obstacles, ``>= 1``.
-        dt, meas_std, accel_std, Q, init_vel_std, gate_prob, reject_repeats: As for
+        dt, meas_std, accel_std, Q, init_vel_std, gate_prob, reject_repeats, reinit_after: As for
             :class:`ObstacleTracker`, shared by all obstacles.
     """
 
@@ -390,11 +415,12 @@ class ObstacleTrackerBank:
         init_vel_std: float = 1.0,
         gate_prob: float | None = None,
         reject_repeats: bool = True,
+        reinit_after: int | None = 3,
     ) -> None:
         if isinstance(n, bool) or int(n) != n or n < 1:
             raise ParameterError(f"n (number of obstacles) must be an integer >= 1; got {n!r}")
         self.trackers: list[ObstacleTracker] = [
-            ObstacleTracker(dt, meas_std, accel_std, Q, init_vel_std, gate_prob, reject_repeats)
+            ObstacleTracker(dt, meas_std, accel_std, Q, init_vel_std, gate_prob, reject_repeats, reinit_after)
             for _ in range(int(n))
         ]
 

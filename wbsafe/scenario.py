@@ -38,7 +38,8 @@ The layout (defaults in brackets)::
     [nominal]  controller ["mink" | "placo" | "pinv"], gain [3.0 1/s]
     [tracker]  accel_std | process_std (Q = std^2 I6) | Q (6x6) [accel_std 1.0],
                init_vel_std [1.0 m/s], gate_prob [none; 1 = none],
-               reject_repeats [true: drop a reading equal to the last one]
+               reject_repeats [true: drop a reading equal to the last one],
+               reinit_after [3 gate rejections in a row restart the track]
     [simulation] mode ["kinematic" | "mujoco"], timestep [0.002 s], kv [200]
 
 ``noise_std = 0`` or ``oracle = true`` gives the filter the true obstacle state with zero
@@ -195,6 +196,7 @@ class TrackerSpec:
     init_vel_std: float = 1.0
     gate_prob: float | None = None
     reject_repeats: bool = True
+    reinit_after: int = 3
 
     def Q_matrix(self) -> np.ndarray | None:
         """The explicit Q (6, 6) if one was given (``Q`` or ``process_std``), else None."""
@@ -645,6 +647,11 @@ def _parse_tracker(file: Path | str, data: Any) -> TrackerSpec:
         if not isinstance(tbl["reject_repeats"], bool):
             raise _err(file, "tracker.reject_repeats", f"expected true or false, got {tbl['reject_repeats']!r}")
         kw["reject_repeats"] = tbl["reject_repeats"]
+    if "reinit_after" in tbl:
+        v = tbl["reinit_after"]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise _err(file, "tracker.reinit_after", f"expected an integer >= 1, got {v!r}")
+        kw["reinit_after"] = v
     return TrackerSpec(**kw)
 
 

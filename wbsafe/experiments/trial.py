@@ -527,6 +527,7 @@ def run_trial(
                 init_vel_std=tr.init_vel_std,
                 gate_prob=tr.gate_prob,
                 reject_repeats=tr.reject_repeats,
+                reinit_after=tr.reinit_after,
             )
             for _ in range(m)
         ]
