@@ -117,10 +117,15 @@ def plot(results: Mapping[str, Any], methods: tuple[str, ...], path: Path, title
         pos = x - 0.4 + w * (i + 0.5)
         bars = ax.bar(pos, coll, w, label=m)
         ax.bar(pos, stuck, w, bottom=coll, color=bars[0].get_facecolor(), alpha=0.35, hatch="//")
+        for xp, c_, s_ in zip(pos, coll, stuck, strict=True):  # small rates are invisible as bars
+            if np.isfinite(c_):
+                ax.annotate(f"{c_:.1f}" + (f"+{s_:.1f}" if s_ else ""), (xp, c_ + s_), ha="center",
+                            va="bottom", fontsize=6, rotation=90, xytext=(0, 2), textcoords="offset points")
     ax.set_xticks(x, names)
+    ax.set_ylim(0, 110)
     ax.set_ylabel("rate [%]: collision (solid) + stuck (hatched)")
     ax.set_title(title)
-    ax.legend(fontsize=8, ncol=len(methods))
+    ax.legend(fontsize=8, ncol=len(methods), loc="upper center", bbox_to_anchor=(0.5, -0.08))
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
