@@ -178,14 +178,20 @@ def test_summary_plots_cells_at_rate_one(tmp_path):
 
 def test_ray_executor_gives_the_same_rows_as_local_processes(tmp_path):
     ray = pytest.importorskip("ray")
+    # real trials end to end (the scenario, tracker, filter and simulator in each worker)
+    real = SweepSpec("panda-crossing", ("none", "drcbf-tight"), (0.1,), 2)
+    a_real = run_sweep(real, tmp_path / "local-real", progress=False, workers=2)
     spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 3)
     a = run_sweep(spec, tmp_path / "local", fn=sweep_fakes.fake_task, progress=False, workers=2)
     # a local 2-CPU Ray instance whose workers can import the test's trial function
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
              runtime_env={"env_vars": {"PYTHONPATH": str(TESTS)}})
     try:
+        b_real = run_sweep(real, tmp_path / "ray-real", progress=False, workers=2, executor="ray")
         b = run_sweep(spec, tmp_path / "ray", fn=sweep_fakes.fake_task, progress=False, workers=2, executor="ray")
     finally:
         ray.shutdown()
+    assert len(b_real) == 4 and {r["outcome"] for r in b_real if r["method"] == "none"} == {"collision"}
+    assert _strip(a_real) == _strip(b_real)
     assert len(b) == 12
     assert _strip(a) == _strip(b)
