@@ -168,27 +168,33 @@ def plot_rates(cells: Sequence[CellSummary], path: Path, title: str = "") -> Non
 
 
 def plot_tradeoff(cells: Sequence[CellSummary], path: Path, title: str = "") -> None:
-    """Collision rate against stuck rate over the parameter sweep: one curve per (method, sigma)."""
+    """Collision rate against stuck rate over the parameter sweep: one curve per (method, sigma).
+
+    When no cell ever got stuck, the price of caution shows as time instead, and the x axis
+    is the median time to goal of the successful trials (said on the axis).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    by_time = all(c.stuck == 0.0 for c in cells)
+    fig, ax = plt.subplots(figsize=(7, 4.8))
     groups: dict[tuple[str, float], list[CellSummary]] = defaultdict(list)
     for c in cells:
         groups[(c.method, c.sigma)].append(c)
     for (method, sigma), cs in sorted(groups.items()):
         cs = sorted(cs, key=lambda c: c.params)
-        ax.plot([c.stuck for c in cs], [c.collision for c in cs], marker="o", label=f"{method}, sigma={sigma:g}")
-        for c in cs:
-            lab = ",".join(f"{v:g}" for v in json.loads(c.params).values())
-            ax.annotate(lab, (c.stuck, c.collision), fontsize=6, alpha=0.7)
-    ax.set_xlabel("stuck rate")
+        xs = [c.time_to_goal_median if by_time else c.stuck for c in cs]
+        ax.plot(xs, [c.collision for c in cs], marker="o", label=f"{method}, sigma={sigma:g}", alpha=0.8)
+        for x, c in zip(xs, cs, strict=True):
+            lab = ",".join(f"{k}={v:g}" for k, v in json.loads(c.params).items())
+            ax.annotate(lab, (x, c.collision), fontsize=6, alpha=0.7, xytext=(3, 3), textcoords="offset points")
+    ax.set_xlabel("median time to goal [s] (no trial got stuck)" if by_time else "stuck rate")
     ax.set_ylabel("collision rate")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title(title or "collision vs stuck over the parameter sweep (lower left is better)")
+    ax.set_title(title or "collision vs stuck over the parameter sweep (lower left is better)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
