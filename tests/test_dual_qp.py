@@ -27,8 +27,11 @@ def _kkt_residuals(H, f, lb, ub, G, h, x, lam):
     grad = H @ x + f - lo + up + G.T @ rows
     slack_lo, slack_up, slack_rows = x - lb, ub - x, h - G @ x
     feas = min(slack_lo.min(), slack_up.min(), slack_rows.min() if len(h) else np.inf)
-    comp = max(np.max(np.abs(lo * slack_lo)), np.max(np.abs(up * slack_up)),
-               np.max(np.abs(rows * slack_rows)) if len(h) else 0.0)
+    comp = max(
+        np.max(np.abs(lo * slack_lo)),
+        np.max(np.abs(up * slack_up)),
+        np.max(np.abs(rows * slack_rows)) if len(h) else 0.0,
+    )
     return np.max(np.abs(grad)), feas, comp
 
 

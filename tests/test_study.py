@@ -27,8 +27,24 @@ def _strip(row):
 
 def test_reduced_panda_crossing_sweep(tmp_path, capsys):
     out = tmp_path / "sweep"
-    rc = main(["sweep", "--scenario", "panda-crossing", "--methods", "none,drcbf-tight", "--sigmas", "0.1",
-               "--trials", str(TRIALS), "--workers", "1", "--out", str(out), "--no-radius-plot"])
+    rc = main(
+        [
+            "sweep",
+            "--scenario",
+            "panda-crossing",
+            "--methods",
+            "none,drcbf-tight",
+            "--sigmas",
+            "0.1",
+            "--trials",
+            str(TRIALS),
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+            "--no-radius-plot",
+        ]
+    )
     assert rc == 0
     rows = read_rows(out)
     assert len(rows) == 2 * TRIALS and len({r["key"] for r in rows}) == 2 * TRIALS
@@ -62,9 +78,26 @@ def test_reduced_panda_crossing_sweep(tmp_path, capsys):
 
 def test_sensor_fault_override_reaches_the_trials(tmp_path):
     out = tmp_path / "dropout"
-    rc = main(["sweep", "--scenario", "panda-crossing", "--methods", "drcbf-tight", "--sigmas", "0.05",
-               "--trials", "2", "--workers", "1", "--set", "sensor.dropout_prob=0.5", "--out", str(out),
-               "--no-radius-plot"])
+    rc = main(
+        [
+            "sweep",
+            "--scenario",
+            "panda-crossing",
+            "--methods",
+            "drcbf-tight",
+            "--sigmas",
+            "0.05",
+            "--trials",
+            "2",
+            "--workers",
+            "1",
+            "--set",
+            "sensor.dropout_prob=0.5",
+            "--out",
+            str(out),
+            "--no-radius-plot",
+        ]
+    )
     assert rc == 0
     rows = read_rows(out)
     ticks = sum(r["sensor_ticks"] for r in rows)

@@ -45,8 +45,9 @@ def _pct(c: CellSummary, what: str) -> str:
     return f"{100 * rate:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
 
 
-def run(scenario: str, methods: tuple[str, ...], sigma: float, trials: int, workers: int, out: Path,
-        ablation_trials: int) -> dict[str, Any]:
+def run(
+    scenario: str, methods: tuple[str, ...], sigma: float, trials: int, workers: int, out: Path, ablation_trials: int
+) -> dict[str, Any]:
     """Run every fault sweep (and the ablations) into ``out``; return the table as JSON."""
     results: dict[str, Any] = {}
     jobs: list[tuple[str, str, tuple[str, ...], int, Mapping[str, Any]]] = [
@@ -64,8 +65,17 @@ def run(scenario: str, methods: tuple[str, ...], sigma: float, trials: int, work
             "description": desc,
             "overrides": dict(ov),
             "wall_s": time.perf_counter() - t0,
-            "cells": {m: {"n": c.n, "collision": c.collision, "collision_ci": c.collision_ci, "stuck": c.stuck,
-                          "stuck_ci": c.stuck_ci, "success": c.success} for m, c in cells.items()},
+            "cells": {
+                m: {
+                    "n": c.n,
+                    "collision": c.collision,
+                    "collision_ci": c.collision_ci,
+                    "stuck": c.stuck,
+                    "stuck_ci": c.stuck_ci,
+                    "success": c.success,
+                }
+                for m, c in cells.items()
+            },
             "_cells": cells,
         }
     return results
@@ -87,8 +97,10 @@ def to_markdown(results: Mapping[str, Any], methods: tuple[str, ...]) -> str:
     base = results["none"]["_cells"].get("drcbf-tight")
     if base is not None:
         lines.append("")
-        lines.append(f"drcbf-tight fault-free collision rate: {100 * base.collision:.1f}% "
-                     f"({round(base.collision * base.n)}/{base.n}); allowed under a fault: at most twice that.")
+        lines.append(
+            f"drcbf-tight fault-free collision rate: {100 * base.collision:.1f}% "
+            f"({round(base.collision * base.n)}/{base.n}); allowed under a fault: at most twice that."
+        )
         for name, res in results.items():
             c = res["_cells"].get("drcbf-tight")
             if name == "none" or c is None:
@@ -119,8 +131,16 @@ def plot(results: Mapping[str, Any], methods: tuple[str, ...], path: Path, title
         ax.bar(pos, stuck, w, bottom=coll, color=bars[0].get_facecolor(), alpha=0.35, hatch="//")
         for xp, c_, s_ in zip(pos, coll, stuck, strict=True):  # small rates are invisible as bars
             if np.isfinite(c_):
-                ax.annotate(f"{c_:.1f}" + (f"+{s_:.1f}" if s_ else ""), (xp, c_ + s_), ha="center",
-                            va="bottom", fontsize=6, rotation=90, xytext=(0, 2), textcoords="offset points")
+                ax.annotate(
+                    f"{c_:.1f}" + (f"+{s_:.1f}" if s_ else ""),
+                    (xp, c_ + s_),
+                    ha="center",
+                    va="bottom",
+                    fontsize=6,
+                    rotation=90,
+                    xytext=(0, 2),
+                    textcoords="offset points",
+                )
     ax.set_xticks(x, names)
     ax.set_ylim(0, 110)
     ax.set_ylabel("rate [%]: collision (solid) + stuck (hatched)")

@@ -37,8 +37,12 @@ SOLVED = 0
 INFEASIBLE = 1
 ITERATION_LIMIT = 2
 NOT_POSITIVE_DEFINITE = 3
-STATUS_NAMES = {SOLVED: "solved", INFEASIBLE: "infeasible", ITERATION_LIMIT: "iteration limit",
-                NOT_POSITIVE_DEFINITE: "H not positive definite"}
+STATUS_NAMES = {
+    SOLVED: "solved",
+    INFEASIBLE: "infeasible",
+    ITERATION_LIMIT: "iteration limit",
+    NOT_POSITIVE_DEFINITE: "H not positive definite",
+}
 
 #: bounds beyond this magnitude are absent
 _NO_BOUND = 1e20
@@ -55,7 +59,13 @@ def _givens(a: float, b: float) -> tuple[float, float, float]:
 
 @njit(cache=True)
 def solve_qp_dual(
-    H: FloatArray, f: FloatArray, lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray, max_iter: int = 0,
+    H: FloatArray,
+    f: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    G: FloatArray,
+    h: FloatArray,
+    max_iter: int = 0,
 ) -> tuple[FloatArray, FloatArray, int, int]:
     """Solve the QP of the module docstring.
 
@@ -265,14 +275,20 @@ class DualQpBackend(SolverBackend):
         if problem.has_cones:
             return Solution(False, np.zeros(problem.n), "has cones (QP backend)", self.name, 0, 0.0)
         G, h = problem.as_linear()
-        x, _, status, it = solve_qp_dual(problem.P, problem.q, problem.lb, problem.ub, np.ascontiguousarray(G),
-                                         np.ascontiguousarray(h), 0)
+        x, _, status, it = solve_qp_dual(
+            problem.P, problem.q, problem.lb, problem.ub, np.ascontiguousarray(G), np.ascontiguousarray(h), 0
+        )
         if status in (SOLVED, INFEASIBLE):
             found = status == SOLVED
-            return Solution(found, x if found else np.zeros(problem.n), STATUS_NAMES[status], self.name, it,
-                            time.perf_counter() - t0)
+            return Solution(
+                found,
+                x if found else np.zeros(problem.n),
+                STATUS_NAMES[status],
+                self.name,
+                it,
+                time.perf_counter() - t0,
+            )
         from wbsafe.solvers.daqp_ import solve_qp_daqp
 
         found, x, st, it = solve_qp_daqp(problem.P, problem.q, problem.lb, problem.ub, G, h)
-        return Solution(found, x, f"{st} (DAQP after: {STATUS_NAMES[status]})", self.name, it,
-                        time.perf_counter() - t0)
+        return Solution(found, x, f"{st} (DAQP after: {STATUS_NAMES[status]})", self.name, it, time.perf_counter() - t0)
