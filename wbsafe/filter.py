@@ -49,6 +49,7 @@ from wbsafe.exceptions import ParameterError, ShapeError
 from wbsafe.geometry import ObstaclePairs, SelfPairs
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
+from wbsafe.solvers.dual_qp import SOLVED, solve_qp_dual
 
 FloatArray = NDArray[np.float64]
 
@@ -57,6 +58,45 @@ FloatArray = NDArray[np.float64]
 DEFAULTS: dict[str, float] = {"alpha": 10.0, "eps": 0.05, "kappa": 1.2}
 #: Safety distance [m] of the softened rows of an infeasible cone method (the dr-radius margin).
 RELAX_MARGIN = 0.05
+
+
+@njit(cache=True)
+def _relaxed_linear_qp(
+    P_u: FloatArray, q_u: FloatArray, lb_u: FloatArray, ub_u: FloatArray, G_rows: FloatArray, h_rows: FloatArray,
+    rho: float,
+) -> tuple[FloatArray, int, int]:
+    """:meth:`SafetyFilter.relaxed_problem` for linear rows ``G_rows u <= h_rows`` (every
+    softened row of every method is linear), built and solved in one compiled call.
+
+    Variables ``[u; t]``, one slack per row: ``G_i u - t_i <= h_i``, ``0 <= t <= big``;
+    cost ``1/2 u^T P_u u + q_u^T u + rho (||t||^2 + sum t)``. Returns ``(x, status, iterations)``.
+    """
+    nv = q_u.shape[0]
+    ns = G_rows.shape[0]
+    n = nv + ns
+    P = np.zeros((n, n))
+    P[:nv, :nv] = P_u
+    q = np.empty(n)
+    q[:nv] = q_u
+    lb = np.empty(n)
+    ub = np.empty(n)
+    lb[:nv] = lb_u
+    ub[:nv] = ub_u
+    big = 0.0
+    for i in range(ns):
+        big = max(big, abs(h_rows[i]))
+    big = 1e3 + 10.0 * big
+    G = np.zeros((ns, n))
+    for i in range(ns):
+        P[nv + i, nv + i] = 2.0 * rho
+        q[nv + i] = rho
+        lb[nv + i] = 0.0
+        ub[nv + i] = big
+        for j in range(nv):
+            G[i, j] = G_rows[i, j]
+        G[i, nv + i] = -1.0
+    x, _, status, it = solve_qp_dual(P, q, lb, ub, G, h_rows, 0)
+    return x, status, it
 
 
 @njit(cache=True)
@@ -615,7 +655,23 @@ class SafetyFilter:
         return ConicProblem(P, qv, lb, ub, G_self, fp.self_h, A, cons.b, c, cons.d)
 
     def _solve_relaxed(self, fp: FilterProblem) -> tuple[FloatArray, FloatArray, str, int] | None:
-        """Solve :meth:`relaxed_problem` (a QP); None if every backend fails."""
+        """Solve :meth:`relaxed_problem` (a QP); None if every backend fails.
+
+        The rows are linear for every method (a cone method softens the dr-radius rows), so
+        the QP is built and solved in one compiled call; DAQP, then Clarabel, take over if
+        it fails numerically.
+        """
+        cons = self.relaxation_rows(fp)
+        if cons.m == 0:
+            rows = np.vstack((fp.self_G, -cons.c)) if len(cons) else fp.self_G
+            h = np.concatenate((fp.self_h, cons.d)) if len(cons) else fp.self_h
+            x, status, it = _relaxed_linear_qp(fp.problem.P, fp.problem.q, fp.lb, fp.ub, np.ascontiguousarray(rows),
+                                               np.ascontiguousarray(h), self.relax_weight)
+            if status == SOLVED and np.all(np.isfinite(x)):
+                nv, n_self = fp.nv, len(fp.self_h)
+                t = np.maximum(x[nv:], 0.0)
+                slack = np.concatenate((t[n_self:], t[:n_self]))  # obstacle pairs first, then self rows
+                return self._clip(x[:nv], fp), slack, "dual", it
         relaxed = self.relaxed_problem(fp)
         # the relaxed problem is a QP: the compiled dual QP (DAQP inside if it fails numerically), then Clarabel
         backends = (self._qp_relaxed_solver, self._relaxed_solver)
