@@ -195,3 +195,13 @@ def test_ray_executor_gives_the_same_rows_as_local_processes(tmp_path):
     assert _strip(a_real) == _strip(b_real)
     assert len(b) == 12
     assert _strip(a) == _strip(b)
+
+
+def test_cells_are_ordered_by_parameter_value_not_text():
+    from wbsafe.experiments.summary import params_order, summarize
+
+    rows = [{"method": "fixed-margin", "sigma": 0.1, "cell_params": json.dumps({"margin": m}), "outcome": "success",
+             "time_to_goal": 1.0, "n_steps": 10, "min_distance": 0.1} for m in (0.15, 0.1, 0.02)]
+    assert [json.loads(c.params)["margin"] for c in summarize(rows)] == [0.02, 0.1, 0.15]
+    assert params_order('{"kappa": 2}') > params_order('{"kappa": 0.5}')
+    assert params_order("{}") == ()

@@ -58,13 +58,24 @@ def _nanmedian(values: Sequence[float]) -> float:
     return float(np.median(a)) if a.size else math.nan
 
 
+def params_order(params: str) -> tuple[tuple[str, tuple[int, float, str]], ...]:
+    """Sort key of a cell's JSON parameter string: numbers by value (``margin=0.1`` before
+    ``margin=0.15``), other values by text."""
+    out = []
+    for k, v in sorted(json.loads(params).items()):
+        num = isinstance(v, (int, float)) and not isinstance(v, bool)
+        out.append((k, (0, float(v), "") if num else (1, 0.0, str(v))))
+    return tuple(out)
+
+
 def summarize(rows: Iterable[Mapping[str, Any]]) -> list[CellSummary]:
     """One :class:`CellSummary` per cell, sorted by method, params and sigma."""
     cells: dict[tuple[str, float, str], list[Mapping[str, Any]]] = defaultdict(list)
     for r in rows:
         cells[(str(r["method"]), float(r["sigma"]), str(r.get("cell_params", "{}")))].append(r)
     out = []
-    for (method, sigma, params), rs in sorted(cells.items()):
+    for (method, sigma, params), rs in sorted(cells.items(), key=lambda kv: (kv[0][0], params_order(kv[0][2]),
+                                                                             kv[0][1])):
         n = len(rs)
         counts = {o: sum(1 for r in rs if r["outcome"] == o) for o in OUTCOMES}
         ttg = [float(r["time_to_goal"]) for r in rs if r["outcome"] == "success"]
@@ -184,7 +195,7 @@ def plot_tradeoff(cells: Sequence[CellSummary], path: Path, title: str = "") -> 
     for c in cells:
         groups[(c.method, c.sigma)].append(c)
     for (method, sigma), cs in sorted(groups.items()):
-        cs = sorted(cs, key=lambda c: c.params)
+        cs = sorted(cs, key=lambda c: params_order(c.params))
         xs = [c.time_to_goal_median if by_time else c.stuck for c in cs]
         ax.plot(xs, [c.collision for c in cs], marker="o", label=f"{method}, sigma={sigma:g}", alpha=0.8)
         for x, c in zip(xs, cs, strict=True):
