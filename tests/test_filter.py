@@ -880,3 +880,43 @@ def test_relaxed_command_moves_away_from_the_estimated_obstacle(panda: Robot, me
         assert after >= before - 1e-9, (v, before, after)
         if v[0] < 0:
             assert after > before + 1e-4, (before, after)  # it retreats
+
+
+@pytest.mark.parametrize("method", ["drcbf", "drcbf-tight"])
+def test_blend_keeps_the_largest_feasible_share_of_the_cones(panda: Robot, method: str) -> None:
+    """blend_steps > 0: an infeasible cone problem is answered with the most robust feasible
+    blend of the cones and the dr-radius rows; u satisfies that blend (checked from the
+    blended constraint data), the next share up is infeasible, and the dr-radius rows
+    (share 0) hold exactly."""
+    q = panda.home
+    hand = panda.frame_placement(q).translation
+    ob = Obstacle(np.r_[hand + np.array([0.3, 0.0, 0.0]), -0.5, 0.0, 0.0], np.diag([0.02**2] * 3 + [0.5] * 3), 0.05)
+    u_nom = np.zeros(panda.nv)
+    plain = SafetyFilter(panda, method).solve(q, u_nom, [ob])
+    assert plain.status == FilterStatus.RELAXED and math.isnan(plain.blend)
+    filt = SafetyFilter(panda, method, blend_steps=8)
+    res = filt.solve(q, u_nom, [ob])
+    assert res.status == FilterStatus.RELAXED
+    assert res.solver.endswith("+blend")
+    assert 0.0 < res.blend < 1.0, res.blend
+    assert res.blend * 2**8 == int(res.blend * 2**8)  # a bisection point
+    fp = res.problem
+    assert filt.blended_problem(fp, res.blend).max_violation(res.u) <= 1e-6
+    step = 2.0**-8
+    assert not SafetyFilter(panda, method, solver="clarabel")._solver(True).solve(
+        filt.blended_problem(fp, min(1.0, res.blend + step))).found
+    # share 1 is the method's own problem; share 0 the softened rows, hard
+    np.testing.assert_allclose(filt.blended_problem(fp, 1.0).d, fp.problem.d)
+    soft = filt.relaxation_rows(fp)
+    assert np.all(soft.residual(res.u) <= 1e-6)  # the dr-radius rows hold exactly
+    with pytest.raises(ParameterError):
+        SafetyFilter(panda, method, blend_steps=2.5)
+    with pytest.raises(ParameterError):
+        SafetyFilter(panda, method, blend_steps=-1)
+
+
+def test_blend_is_off_by_default_and_unused_when_solved(ur3: Robot) -> None:
+    f = SafetyFilter(ur3, "drcbf-tight", blend_steps=6)
+    res = f.solve(ur3.home, np.zeros(ur3.nv), [])
+    assert res.status == FilterStatus.SOLVED and res.blend == 1.0
+    assert SafetyFilter(ur3).blend_steps == 0 and SafetyFilter(ur3).params["blend_steps"] == 0

@@ -263,6 +263,10 @@ class FilterResult:
         timings: seconds spent in ``kinematics``, ``geometry``, ``assembly``, ``solve``,
             and ``total``.
         problem: the assembled :class:`FilterProblem`.
+        blend: the share ``s`` of the method's own robustness that ``u`` satisfies: 1 when
+            ``solved``; in [0, 1) when a cone method was infeasible and ``blend_steps > 0``
+            found a feasible blend of its constraints with the ``dr-radius`` rows (see
+            :class:`SafetyFilter`); NaN when the slack problem or the brake ran.
     """
 
     u: FloatArray
@@ -278,6 +282,7 @@ class FilterResult:
     iterations: int
     timings: dict[str, float]
     problem: FilterProblem
+    blend: float = 1.0
 
     @property
     def pair_links(self) -> list[str]:
@@ -317,6 +322,13 @@ class SafetyFilter:
         relax_margin: safety distance [m] of the rows a cone method softens when it is
             infeasible (default 0.05, the ``dr-radius`` margin; see
             :meth:`relaxation_rows`). Linear methods soften their own rows.
+        blend_steps: when a cone method is infeasible, first look for the most robust
+            feasible blend of its constraints with the rows it would soften: row ``i`` at
+            share ``s`` is ``s ||A_i u + b_i|| <= (c0_i + s (c_i - c0_i)) u + d0_i + s (d_i - d0_i)``
+            (``s = 1`` the method's cone, ``s = 0`` the ``dr-radius`` row), ``s`` found by
+            this many bisection steps (resolution ``2^-steps``); the slack problem runs only
+            when even ``s = 0`` is infeasible. Status ``relaxed``, ``FilterResult.blend = s``.
+            0 (default) goes straight to the slack problem.
         barrier_options: further keyword arguments of the barrier (e.g.
             ``{"ambiguity": "joint", "tail": "markov"}`` for ``drcbf-tight``).
 
@@ -343,6 +355,7 @@ class SafetyFilter:
         limit_alpha: float | None = None,
         relax_weight: float = 1e4,
         relax_margin: float = RELAX_MARGIN,
+        blend_steps: int = 0,
         barrier_options: Mapping[str, Any] | None = None,
     ) -> None:
         if method not in BARRIERS:
@@ -366,6 +379,10 @@ class SafetyFilter:
                                        low=0.0, low_open=True, unit="1/s")
         self.relax_weight = check_param(owner, "relax_weight", relax_weight, low=0.0, low_open=True)
         self.relax_margin = check_param(owner, "relax_margin", relax_margin, low=0.0, unit="m")
+        steps = check_param(owner, "blend_steps", blend_steps, low=0.0)
+        if steps != int(steps) or steps > 30:
+            raise ParameterError(f"SafetyFilter: blend_steps must be a whole number in [0, 30]; got {blend_steps!r}")
+        self.blend_steps = int(steps)
         self._weights = self._check_weights(weights)
         self._identity = np.eye(robot.nv)
         self._identity.flags.writeable = False  # shared by every step's FilterProblem
@@ -412,7 +429,7 @@ class SafetyFilter:
         """The parameters in force (barrier and filter)."""
         return {"method": self.method, **self.barrier.params, "influence_distance": self.influence_distance,
                 "self_margin": self.self_margin, "limit_alpha": self.limit_alpha,
-                "relax_margin": self.relax_margin}
+                "relax_margin": self.relax_margin, "blend_steps": self.blend_steps}
 
     def _solver(self, has_cones: bool) -> SolverBackend:
         s = self._solver_override
@@ -535,7 +552,7 @@ class SafetyFilter:
         t_start = time.perf_counter()
         fp, nominal_valid = self._build(q, u_nom, obstacles)
         t_solve = time.perf_counter()
-        u, status, solver, iters, slack = self._solve_problem(fp)
+        u, status, solver, iters, slack, blend = self._solve_problem(fp)
         t_end = time.perf_counter()
         timings = dict(fp.timings)
         timings["solve"] = t_end - t_solve
@@ -557,6 +574,7 @@ class SafetyFilter:
             iterations=iters,
             timings=timings,
             problem=fp,
+            blend=blend,
         )
 
     def _passthrough(self, fp: FilterProblem) -> FloatArray | None:
@@ -569,23 +587,62 @@ class SafetyFilter:
             return x
         return None
 
-    def _solve_problem(self, fp: FilterProblem) -> tuple[FloatArray, FilterStatus, str, int, FloatArray]:
+    def _solve_problem(self, fp: FilterProblem) -> tuple[FloatArray, FilterStatus, str, int, FloatArray, float]:
         prob = fp.problem
         n_slack = len(fp.pairs) + len(fp.self_h)
         zero_slack = np.zeros(n_slack)
         x = self._passthrough(fp)
         if x is not None:
-            return x, FilterStatus.SOLVED, "passthrough", 0, zero_slack
+            return x, FilterStatus.SOLVED, "passthrough", 0, zero_slack, 1.0
         backend = self._solver(prob.has_cones)
         sol = backend.solve(prob)
         if sol.found and np.all(np.isfinite(sol.x)):
-            return self._clip(sol.x, fp), FilterStatus.SOLVED, sol.solver, sol.iterations, zero_slack
+            return self._clip(sol.x, fp), FilterStatus.SOLVED, sol.solver, sol.iterations, zero_slack, 1.0
+        if self.blend_steps and prob.has_cones:
+            blended = self._solve_blend(fp, backend)
+            if blended is not None:
+                x, share, name, iters = blended
+                return x, FilterStatus.RELAXED, name, iters, zero_slack, share
         rel = self._solve_relaxed(fp)
         if rel is not None:
             x, slack, name, iters = rel
-            return x, FilterStatus.RELAXED, name, iters, slack
+            return x, FilterStatus.RELAXED, name, iters, slack, math.nan
         brake = np.clip(np.zeros(fp.nv), fp.lb, fp.ub)
-        return brake, FilterStatus.FALLBACK, "brake", 0, zero_slack
+        return brake, FilterStatus.FALLBACK, "brake", 0, zero_slack, math.nan
+
+    def blended_problem(self, fp: FilterProblem, share: float) -> ConicProblem:
+        """The problem of ``fp`` with each obstacle cone blended with its softened row
+        (:meth:`relaxation_rows`) at ``share`` in [0, 1] (see ``blend_steps``).
+
+        Each blended row is a second-order cone, so the problem stays convex; ``share = 1``
+        is ``fp.problem``, ``share = 0`` the ``dr-radius`` rows as hard constraints.
+        """
+        cons, soft = fp.obstacle_constraints, self.relaxation_rows(fp)
+        s = float(share)
+        prob = fp.problem
+        return ConicProblem(prob.P, prob.q, prob.lb, prob.ub, fp.self_G, fp.self_h, s * cons.A, s * cons.b,
+                            soft.c + s * (cons.c - soft.c), soft.d + s * (cons.d - soft.d))
+
+    def _solve_blend(self, fp: FilterProblem, backend: SolverBackend) -> tuple[FloatArray, float, str, int] | None:
+        """Largest feasible blend share by bisection; None when even share 0 is infeasible."""
+        soft = self.relaxation_rows(fp)
+        G = np.vstack((fp.self_G, -soft.c))
+        h = np.concatenate((fp.self_h, soft.d))
+        x0, status, it = _relaxed_linear_qp(fp.problem.P, fp.problem.q, fp.lb, fp.ub, G, h, self.relax_weight)
+        # share 0 is the linear problem; its slack QP tells feasibility (all slack ~0) cheaply
+        nv = fp.nv
+        if status != SOLVED or not np.all(np.isfinite(x0)) or float(np.max(x0[nv:], initial=0.0)) > 1e-9:
+            return None
+        best, lo, hi, iters = x0[:nv], 0.0, 1.0, it
+        for _ in range(self.blend_steps):
+            mid = 0.5 * (lo + hi)
+            sol = backend.solve(self.blended_problem(fp, mid))
+            iters += sol.iterations
+            if sol.found and np.all(np.isfinite(sol.x)):
+                best, lo = sol.x, mid
+            else:
+                hi = mid
+        return self._clip(best, fp), lo, f"{backend.name}+blend", iters
 
     @staticmethod
     def _clip(x: FloatArray, fp: FilterProblem) -> FloatArray:
