@@ -73,3 +73,16 @@ def test_infeasible_problems_are_reported_not_raised():
         s = make_solver(name).solve(bad if name in ("cuts", "clarabel") else linear_only(bad))
         assert not s.found, name
         assert np.all(np.isfinite(s.x))
+
+
+def test_cone_problem_whose_cones_all_hold_over_the_box_is_solved():
+    """Every cone is pruned (it holds over the whole box) and a linear row binds: the SQP
+    then has no cone left; it must still solve the QP (it crashed on an empty multiplier
+    vector before)."""
+    n = 2
+    prob = ConicProblem(P=2.0 * np.eye(n), q=-2.0 * np.ones(n), lb=-np.ones(n), ub=np.ones(n),
+                        G=np.array([[1.0, 1.0]]), h=np.array([0.5]), A=np.zeros((1, 1, n)),
+                        b=np.array([[0.1]]), c=np.zeros((1, n)), d=np.array([10.0]))
+    sol = make_solver("cuts").solve(prob)
+    assert sol.found
+    np.testing.assert_allclose(sol.x, [0.25, 0.25], atol=1e-9)
