@@ -892,7 +892,7 @@ def test_blend_keeps_the_largest_feasible_share_of_the_cones(panda: Robot, metho
     hand = panda.frame_placement(q).translation
     ob = Obstacle(np.r_[hand + np.array([0.3, 0.0, 0.0]), -0.5, 0.0, 0.0], np.diag([0.02**2] * 3 + [0.5] * 3), 0.05)
     u_nom = np.zeros(panda.nv)
-    plain = SafetyFilter(panda, method).solve(q, u_nom, [ob])
+    plain = SafetyFilter(panda, method, blend_steps=0).solve(q, u_nom, [ob])
     assert plain.status == FilterStatus.RELAXED and math.isnan(plain.blend)
     filt = SafetyFilter(panda, method, blend_steps=8)
     res = filt.solve(q, u_nom, [ob])
@@ -915,8 +915,9 @@ def test_blend_keeps_the_largest_feasible_share_of_the_cones(panda: Robot, metho
         SafetyFilter(panda, method, blend_steps=-1)
 
 
-def test_blend_is_off_by_default_and_unused_when_solved(ur3: Robot) -> None:
-    f = SafetyFilter(ur3, "drcbf-tight", blend_steps=6)
+def test_blend_default_and_unused_when_solved(ur3: Robot) -> None:
+    f = SafetyFilter(ur3, "drcbf-tight")
     res = f.solve(ur3.home, np.zeros(ur3.nv), [])
     assert res.status == FilterStatus.SOLVED and res.blend == 1.0
-    assert SafetyFilter(ur3).blend_steps == 0 and SafetyFilter(ur3).params["blend_steps"] == 0
+    assert f.blend_steps == 6 and f.params["blend_steps"] == 6
+    assert SafetyFilter(ur3, blend_steps=0).params["blend_steps"] == 0

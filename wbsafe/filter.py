@@ -14,8 +14,11 @@ Per step (``solve(q, u_nom, obstacles)``):
 Infeasibility is a normal event (policy, always a finite command):
 
 - ``solved``: the problem was solved as posed;
-- ``relaxed``: it was infeasible; every obstacle and self-collision constraint got a
-  non-negative slack with a heavy penalty (``relax_weight``), box bounds stay hard, and
+- ``relaxed``: it was infeasible. A cone method first keeps the largest share ``s`` of
+  its own robustness that is feasible: each cone blended with its ``dr-radius`` row,
+  ``s`` found by bisection (``blend_steps``, ``FilterResult.blend``). If even the
+  ``dr-radius`` rows (``s = 0``) are infeasible, or for a linear method, every obstacle and
+  self-collision constraint gets a non-negative slack with a heavy penalty (``relax_weight``), box bounds stay hard, and
   the pairs whose own constraint fails at the command are reported as violated. For the cone methods the
   softened obstacle constraints are the point-estimate CBF rows with the safety distance
   grown by ``kappa sqrt(tr Sigma_xixi)`` (see :meth:`SafetyFilter.relaxation_rows`): the
@@ -58,6 +61,8 @@ FloatArray = NDArray[np.float64]
 DEFAULTS: dict[str, float] = {"alpha": 10.0, "eps": 0.05, "kappa": 1.2}
 #: Safety distance [m] of the softened rows of an infeasible cone method (the dr-radius margin).
 RELAX_MARGIN = 0.05
+#: default bisection steps of the blend (see ``SafetyFilter(blend_steps=...)``): share resolution 1/64
+BLEND_STEPS = 6
 
 
 @njit(cache=True)
@@ -251,7 +256,7 @@ class FilterResult:
         pairs: the link–obstacle pairs considered (within the influence distance).
         pair_margin: (P,) ``-residual`` of each pair's constraint at ``u`` (>= 0: satisfied).
         active: (P,) pairs whose constraint is active (margin below ``1e-6``).
-        slack: (P + s,) slacks of the relaxed problem (zeros unless ``relaxed``),
+        slack: (P + s,) slacks of the relaxed problem (zeros unless it ran),
             obstacle pairs first, then self-collision pairs.
         violated: indices of the obstacle pairs whose own constraint fails at ``u``
             (``pair_margin < -1e-9``; empty when ``solved``). For a cone method in the
@@ -328,7 +333,10 @@ class SafetyFilter:
             (``s = 1`` the method's cone, ``s = 0`` the ``dr-radius`` row), ``s`` found by
             this many bisection steps (resolution ``2^-steps``); the slack problem runs only
             when even ``s = 0`` is infeasible. Status ``relaxed``, ``FilterResult.blend = s``.
-            0 (default) goes straight to the slack problem.
+            Default 6 (resolution 1/64, at most 6 extra cone solves in an infeasible
+            step); 0 goes straight to the slack problem. On panda-crossing at sigma = 0.1
+            it removed every collision of ``drcbf-tight`` at every kappa from 0.25 to 2
+            (``docs/results.md``).
         barrier_options: further keyword arguments of the barrier (e.g.
             ``{"ambiguity": "joint", "tail": "markov"}`` for ``drcbf-tight``).
 
@@ -355,7 +363,7 @@ class SafetyFilter:
         limit_alpha: float | None = None,
         relax_weight: float = 1e4,
         relax_margin: float = RELAX_MARGIN,
-        blend_steps: int = 0,
+        blend_steps: int = BLEND_STEPS,
         barrier_options: Mapping[str, Any] | None = None,
     ) -> None:
         if method not in BARRIERS:
