@@ -205,3 +205,17 @@ def test_cells_are_ordered_by_parameter_value_not_text():
     assert [json.loads(c.params)["margin"] for c in summarize(rows)] == [0.02, 0.1, 0.15]
     assert params_order('{"kappa": 2}') > params_order('{"kappa": 0.5}')
     assert params_order("{}") == ()
+
+
+def test_tradeoff_curves_split_by_the_parameters_that_are_not_swept():
+    from wbsafe.experiments.summary import summarize, tradeoff_curves
+
+    def row(params):
+        return {"method": "drcbf", "sigma": 0.1, "cell_params": json.dumps(params), "outcome": "success",
+                "time_to_goal": 1.0, "n_steps": 10, "min_distance": 0.1}
+
+    rows = [row({"kappa": k}) for k in (2.0, 0.5, 1.0)] + [row({"kappa": k, "blend_steps": 6}) for k in (1.0, 0.5)]
+    curves = tradeoff_curves(summarize(rows))
+    assert sorted(curves) == [("drcbf", 0.1, ""), ("drcbf", 0.1, "blend_steps=6")]
+    assert [json.loads(c.params)["kappa"] for c in curves[("drcbf", 0.1, "")]] == [0.5, 1.0, 2.0]
+    assert [json.loads(c.params)["kappa"] for c in curves[("drcbf", 0.1, "blend_steps=6")]] == [0.5, 1.0]

@@ -178,6 +178,24 @@ def plot_rates(cells: Sequence[CellSummary], path: Path, title: str = "") -> Non
     plt.close(fig)
 
 
+def tradeoff_curves(cells: Sequence[CellSummary]) -> dict[tuple[str, float, str], list[CellSummary]]:
+    """The curves of :func:`plot_tradeoff`: per (method, sigma), the parameter with the most
+    values is the swept one; the other parameters (a missing one counts as a value) pick
+    the curve, labelled ``"k=v, ..."`` (empty when there are none). Cells in sweep order."""
+    by_ms: dict[tuple[str, float], list[CellSummary]] = defaultdict(list)
+    for c in cells:
+        by_ms[(c.method, c.sigma)].append(c)
+    curves: dict[tuple[str, float, str], list[CellSummary]] = {}
+    for (method, sigma), cs in by_ms.items():
+        ps = [json.loads(c.params) for c in cs]
+        keys = sorted({k for p in ps for k in p})
+        swept = max(keys, key=lambda k: len({json.dumps(p.get(k)) for p in ps}), default=None)
+        for c, p in zip(cs, ps, strict=True):
+            fixed = ", ".join(f"{k}={p[k]:g}" for k in keys if k != swept and k in p)
+            curves.setdefault((method, sigma, fixed), []).append(c)
+    return {k: sorted(v, key=lambda c: params_order(c.params)) for k, v in curves.items()}
+
+
 def plot_tradeoff(cells: Sequence[CellSummary], path: Path, title: str = "") -> None:
     """Collision rate against stuck rate over the parameter sweep: one curve per (method, sigma).
 
@@ -191,15 +209,13 @@ def plot_tradeoff(cells: Sequence[CellSummary], path: Path, title: str = "") -> 
 
     by_time = all(c.stuck == 0.0 for c in cells)
     fig, ax = plt.subplots(figsize=(7, 4.8))
-    groups: dict[tuple[str, float], list[CellSummary]] = defaultdict(list)
-    for c in cells:
-        groups[(c.method, c.sigma)].append(c)
-    for (method, sigma), cs in sorted(groups.items()):
-        cs = sorted(cs, key=lambda c: params_order(c.params))
+    for (method, sigma, fixed), cs in sorted(tradeoff_curves(cells).items()):
         xs = [c.time_to_goal_median if by_time else c.stuck for c in cs]
-        ax.plot(xs, [c.collision for c in cs], marker="o", label=f"{method}, sigma={sigma:g}", alpha=0.8)
+        label = f"{method}, sigma={sigma:g}" + (f" ({fixed})" if fixed else "")
+        ax.plot(xs, [c.collision for c in cs], marker="o", label=label, alpha=0.8)
         for x, c in zip(xs, cs, strict=True):
-            lab = ",".join(f"{k}={v:g}" for k, v in json.loads(c.params).items())
+            swept = {k: v for k, v in json.loads(c.params).items() if f"{k}=" not in fixed}
+            lab = ",".join(f"{k}={v:g}" for k, v in swept.items())
             ax.annotate(lab, (x, c.collision), fontsize=6, alpha=0.7, xytext=(3, 3), textcoords="offset points")
     ax.set_xlabel("median time to goal [s] (no trial got stuck)" if by_time else "stuck rate")
     ax.set_ylabel("collision rate")
