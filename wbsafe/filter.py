@@ -606,45 +606,51 @@ class SafetyFilter:
         sol = backend.solve(prob)
         if sol.found and np.all(np.isfinite(sol.x)):
             return self._clip(sol.x, fp), FilterStatus.SOLVED, sol.solver, sol.iterations, zero_slack, 1.0
-        if self.blend_steps and prob.has_cones:
-            blended = self._solve_blend(fp, backend)
+        soft = self.relaxation_rows(fp)
+        slack_qp = self._slack_qp(fp, soft) if soft.m == 0 else None
+        if self.blend_steps and prob.has_cones and slack_qp is not None:
+            blended = self._solve_blend(fp, backend, soft, slack_qp)
             if blended is not None:
                 x, share, name, iters = blended
                 return x, FilterStatus.RELAXED, name, iters, zero_slack, share
-        rel = self._solve_relaxed(fp)
+        rel = self._solve_relaxed(fp, slack_qp)
         if rel is not None:
             x, slack, name, iters = rel
             return x, FilterStatus.RELAXED, name, iters, slack, math.nan
         brake = np.clip(np.zeros(fp.nv), fp.lb, fp.ub)
         return brake, FilterStatus.FALLBACK, "brake", 0, zero_slack, math.nan
 
-    def blended_problem(self, fp: FilterProblem, share: float) -> ConicProblem:
+    def blended_problem(self, fp: FilterProblem, share: float, soft: ConstraintBatch | None = None) -> ConicProblem:
         """The problem of ``fp`` with each obstacle cone blended with its softened row
         (:meth:`relaxation_rows`) at ``share`` in [0, 1] (see ``blend_steps``).
 
         Each blended row is a second-order cone, so the problem stays convex; ``share = 1``
         is ``fp.problem``, ``share = 0`` the ``dr-radius`` rows as hard constraints.
+        ``soft``: :meth:`relaxation_rows` of ``fp`` if already computed.
         """
-        cons, soft = fp.obstacle_constraints, self.relaxation_rows(fp)
+        cons = fp.obstacle_constraints
+        soft = self.relaxation_rows(fp) if soft is None else soft
         s = float(share)
         prob = fp.problem
         return ConicProblem(prob.P, prob.q, prob.lb, prob.ub, fp.self_G, fp.self_h, s * cons.A, s * cons.b,
                             soft.c + s * (cons.c - soft.c), soft.d + s * (cons.d - soft.d))
 
-    def _solve_blend(self, fp: FilterProblem, backend: SolverBackend) -> tuple[FloatArray, float, str, int] | None:
-        """Largest feasible blend share by bisection; None when even share 0 is infeasible."""
-        soft = self.relaxation_rows(fp)
-        G = np.vstack((fp.self_G, -soft.c))
-        h = np.concatenate((fp.self_h, soft.d))
-        x0, status, it = _relaxed_linear_qp(fp.problem.P, fp.problem.q, fp.lb, fp.ub, G, h, self.relax_weight)
-        # share 0 is the linear problem; its slack QP tells feasibility (all slack ~0) cheaply
+    def _solve_blend(self, fp: FilterProblem, backend: SolverBackend, soft: ConstraintBatch,
+                     slack_qp: tuple[FloatArray, int, int]) -> tuple[FloatArray, float, str, int] | None:
+        """Largest feasible blend share by bisection; None when even share 0 is infeasible.
+
+        Share 0 is the linear problem on the softened rows: the slack QP ``slack_qp``
+        (:meth:`_slack_qp`) decides it, feasible when every slack is zero (the penalty's
+        linear term makes the slack exactly zero whenever the rows can hold).
+        """
+        x0, status, it = slack_qp
         nv = fp.nv
         if status != SOLVED or not np.all(np.isfinite(x0)) or float(np.max(x0[nv:], initial=0.0)) > 1e-9:
             return None
         best, lo, hi, iters = x0[:nv], 0.0, 1.0, it
         for _ in range(self.blend_steps):
             mid = 0.5 * (lo + hi)
-            sol = backend.solve(self.blended_problem(fp, mid))
+            sol = backend.solve(self.blended_problem(fp, mid, soft))
             iters += sol.iterations
             if sol.found and np.all(np.isfinite(sol.x)):
                 best, lo = sol.x, mid
@@ -719,19 +725,26 @@ class SafetyFilter:
         c[np.arange(n_obs), obs_slack] = 1.0
         return ConicProblem(P, qv, lb, ub, G_self, fp.self_h, A, cons.b, c, cons.d)
 
-    def _solve_relaxed(self, fp: FilterProblem) -> tuple[FloatArray, FloatArray, str, int] | None:
+    def _slack_qp(self, fp: FilterProblem, soft: ConstraintBatch) -> tuple[FloatArray, int, int]:
+        """:meth:`relaxed_problem` for linear softened rows ``soft``, built and solved in one
+        compiled call: ``(x = [u; t], status, iterations)``, self rows' slacks first."""
+        rows = np.vstack((fp.self_G, -soft.c)) if len(soft) else fp.self_G
+        h = np.concatenate((fp.self_h, soft.d)) if len(soft) else fp.self_h
+        return _relaxed_linear_qp(fp.problem.P, fp.problem.q, fp.lb, fp.ub, np.ascontiguousarray(rows),
+                                  np.ascontiguousarray(h), self.relax_weight)
+
+    def _solve_relaxed(self, fp: FilterProblem, slack_qp: tuple[FloatArray, int, int] | None = None
+                       ) -> tuple[FloatArray, FloatArray, str, int] | None:
         """Solve :meth:`relaxed_problem` (a QP); None if every backend fails.
 
         The rows are linear for every method (a cone method softens the dr-radius rows), so
-        the QP is built and solved in one compiled call; DAQP, then Clarabel, take over if
-        it fails numerically.
+        the QP is built and solved in one compiled call (``slack_qp``, if already solved);
+        DAQP, then Clarabel, take over if it fails numerically.
         """
-        cons = self.relaxation_rows(fp)
-        if cons.m == 0:
-            rows = np.vstack((fp.self_G, -cons.c)) if len(cons) else fp.self_G
-            h = np.concatenate((fp.self_h, cons.d)) if len(cons) else fp.self_h
-            x, status, it = _relaxed_linear_qp(fp.problem.P, fp.problem.q, fp.lb, fp.ub, np.ascontiguousarray(rows),
-                                               np.ascontiguousarray(h), self.relax_weight)
+        if slack_qp is None and self.relaxation_rows(fp).m == 0:
+            slack_qp = self._slack_qp(fp, self.relaxation_rows(fp))
+        if slack_qp is not None:
+            x, status, it = slack_qp
             if status == SOLVED and np.all(np.isfinite(x)):
                 nv, n_self = fp.nv, len(fp.self_h)
                 t = np.maximum(x[nv:], 0.0)
