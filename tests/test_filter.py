@@ -921,3 +921,23 @@ def test_blend_default_and_unused_when_solved(ur3: Robot) -> None:
     assert res.status == FilterStatus.SOLVED and res.blend == 1.0
     assert f.blend_steps == 6 and f.params["blend_steps"] == 6
     assert SafetyFilter(ur3, blend_steps=0).params["blend_steps"] == 0
+
+
+@pytest.mark.parametrize("method", ["dr-radius", "drcbf-tight"])
+def test_compiled_slack_qp_equals_the_relaxed_problem(panda: Robot, method: str) -> None:
+    """The relaxed step's compiled slack QP is a second assembly of :meth:`relaxed_problem`:
+    its command and slacks (obstacle pairs first, then self rows) must equal Clarabel's
+    answer to it. The elbow is bent so that self-collision rows are in the problem."""
+    q = panda.home + np.array([0.0, 0.0, 0.0, -0.6, 0.0, 0.0, 0.0])
+    hand = panda.frame_placement(q).translation
+    obs = [Obstacle(np.r_[hand + d, 0.0, 0.0, 0.0], np.diag([0.02**2] * 3 + [0.5] * 3), 0.08)
+           for d in (np.array([0.05, 0.0, 0.0]), np.array([0.0, 0.06, 0.0]))]
+    filt = SafetyFilter(panda, method, blend_steps=0)
+    res = filt.solve(q, np.ones(panda.nv), obs)
+    assert res.status == FilterStatus.RELAXED and res.solver == "dual"
+    ref = make_solver("clarabel").solve(filt.relaxed_problem(res.problem))
+    assert ref.found
+    np.testing.assert_allclose(res.u, ref.x[: panda.nv], atol=1e-5)
+    np.testing.assert_allclose(res.slack, np.maximum(ref.x[panda.nv :], 0.0), atol=1e-5)
+    assert len(res.self_margin) > 0
+    assert res.slack.shape == (len(res.pairs) + len(res.self_margin),) and res.slack[: len(res.pairs)].max() > 0

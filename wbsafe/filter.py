@@ -727,29 +727,25 @@ class SafetyFilter:
 
     def _slack_qp(self, fp: FilterProblem, soft: ConstraintBatch) -> tuple[FloatArray, int, int]:
         """:meth:`relaxed_problem` for linear softened rows ``soft``, built and solved in one
-        compiled call: ``(x = [u; t], status, iterations)``, self rows' slacks first."""
-        rows = np.vstack((fp.self_G, -soft.c)) if len(soft) else fp.self_G
-        h = np.concatenate((fp.self_h, soft.d)) if len(soft) else fp.self_h
+        compiled call: ``(x = [u; t], status, iterations)``, slacks in the order of
+        :meth:`relaxed_problem` (obstacle pairs, then self-collision rows)."""
+        rows = np.vstack((-soft.c, fp.self_G)) if len(soft) else fp.self_G
+        h = np.concatenate((soft.d, fp.self_h)) if len(soft) else fp.self_h
         return _relaxed_linear_qp(fp.problem.P, fp.problem.q, fp.lb, fp.ub, np.ascontiguousarray(rows),
                                   np.ascontiguousarray(h), self.relax_weight)
 
-    def _solve_relaxed(self, fp: FilterProblem, slack_qp: tuple[FloatArray, int, int] | None = None
+    def _solve_relaxed(self, fp: FilterProblem, slack_qp: tuple[FloatArray, int, int] | None
                        ) -> tuple[FloatArray, FloatArray, str, int] | None:
         """Solve :meth:`relaxed_problem` (a QP); None if every backend fails.
 
         The rows are linear for every method (a cone method softens the dr-radius rows), so
-        the QP is built and solved in one compiled call (``slack_qp``, if already solved);
-        DAQP, then Clarabel, take over if it fails numerically.
+        the caller has solved the QP in one compiled call already (``slack_qp``, see
+        :meth:`_slack_qp`); DAQP, then Clarabel, take over if it failed numerically.
         """
-        if slack_qp is None and self.relaxation_rows(fp).m == 0:
-            slack_qp = self._slack_qp(fp, self.relaxation_rows(fp))
         if slack_qp is not None:
             x, status, it = slack_qp
             if status == SOLVED and np.all(np.isfinite(x)):
-                nv, n_self = fp.nv, len(fp.self_h)
-                t = np.maximum(x[nv:], 0.0)
-                slack = np.concatenate((t[n_self:], t[:n_self]))  # obstacle pairs first, then self rows
-                return self._clip(x[:nv], fp), slack, "dual", it
+                return self._clip(x[:fp.nv], fp), np.maximum(x[fp.nv:], 0.0), "dual", it
         relaxed = self.relaxed_problem(fp)
         # the relaxed problem is a QP: the compiled dual QP (DAQP inside if it fails numerically), then Clarabel
         backends = (self._qp_relaxed_solver, self._relaxed_solver)

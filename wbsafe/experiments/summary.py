@@ -213,9 +213,9 @@ def plot_tradeoff(cells: Sequence[CellSummary], path: Path, title: str = "") -> 
         xs = [c.time_to_goal_median if by_time else c.stuck for c in cs]
         label = f"{method}, sigma={sigma:g}" + (f" ({fixed})" if fixed else "")
         ax.plot(xs, [c.collision for c in cs], marker="o", label=label, alpha=0.8)
+        fixed_keys = {part.split("=", 1)[0] for part in fixed.split(", ") if part}
         for x, c in zip(xs, cs, strict=True):
-            swept = {k: v for k, v in json.loads(c.params).items() if f"{k}=" not in fixed}
-            lab = ",".join(f"{k}={v:g}" for k, v in swept.items())
+            lab = ",".join(f"{k}={v:g}" for k, v in json.loads(c.params).items() if k not in fixed_keys)
             ax.annotate(lab, (x, c.collision), fontsize=6, alpha=0.7, xytext=(3, 3), textcoords="offset points")
     ax.set_xlabel("median time to goal [s] (no trial got stuck)" if by_time else "stuck rate")
     ax.set_ylabel("collision rate")
