@@ -34,6 +34,7 @@ command can be derived from them.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -254,15 +255,8 @@ class FilterResult:
         status: :class:`FilterStatus`.
         solver: backend that produced ``u`` ("passthrough" when ``u_nom`` was feasible).
         pairs: the link–obstacle pairs considered (within the influence distance).
-        pair_margin: (P,) ``-residual`` of each pair's constraint at ``u`` (>= 0: satisfied).
-        active: (P,) pairs whose constraint is active (margin below ``1e-6``).
         slack: (P + s,) slacks of the relaxed problem (zeros unless it ran),
             obstacle pairs first, then self-collision pairs.
-        violated: indices of the obstacle pairs whose own constraint fails at ``u``
-            (``pair_margin < -1e-9``; empty when ``solved``). For a cone method in the
-            ``relaxed`` case this is the truth about the method's constraints, while
-            ``slack`` is about the softened rows (see :meth:`SafetyFilter.relaxation_rows`).
-        self_margin: (s,) margin of each self-collision row at ``u``.
         nominal_valid: False when ``u_nom`` was non-finite and replaced by zeros.
         iterations: solver iterations (cutting planes: outer rounds).
         timings: seconds spent in ``kinematics``, ``geometry``, ``assembly``, ``solve``,
@@ -272,22 +266,47 @@ class FilterResult:
             ``solved``; in [0, 1) when a cone method was infeasible and ``blend_steps > 0``
             found a feasible blend of its constraints with the ``dr-radius`` rows (see
             :class:`SafetyFilter`); NaN when the slack problem or the brake ran.
+
+    The per-pair diagnostics (:attr:`pair_margin`, :attr:`active`, :attr:`violated`,
+    :attr:`self_margin`) are computed from ``problem`` and ``u`` on first access, so a
+    control loop that reads only ``u`` and ``status`` does not pay for them.
     """
 
     u: FloatArray
     status: FilterStatus
     solver: str
     pairs: ObstaclePairs
-    pair_margin: FloatArray
-    active: NDArray[np.bool_]
     slack: FloatArray
-    violated: NDArray[np.int64]
-    self_margin: FloatArray
     nominal_valid: bool
     iterations: int
     timings: dict[str, float]
     problem: FilterProblem
     blend: float = 1.0
+
+    @functools.cached_property
+    def pair_margin(self) -> FloatArray:
+        """(P,) ``-residual`` of each pair's constraint at ``u`` (>= 0: satisfied)."""
+        return -self.problem.obstacle_constraints.residual(self.u)
+
+    @functools.cached_property
+    def active(self) -> NDArray[np.bool_]:
+        """(P,) pairs whose constraint is active (margin below ``1e-6``)."""
+        return self.pair_margin < 1e-6
+
+    @functools.cached_property
+    def violated(self) -> NDArray[np.int64]:
+        """Indices of the obstacle pairs whose own constraint fails at ``u``
+        (``pair_margin < -1e-9``; empty when ``solved``). For a cone method in the
+        ``relaxed`` case this is the truth about the method's constraints, while
+        ``slack`` is about the softened rows (see :meth:`SafetyFilter.relaxation_rows`)."""
+        if self.status == FilterStatus.SOLVED:
+            return np.zeros(0, dtype=np.int64)
+        return np.nonzero(self.pair_margin < -1e-9)[0]
+
+    @functools.cached_property
+    def self_margin(self) -> FloatArray:
+        """(s,) margin of each self-collision row at ``u`` (>= 0: satisfied)."""
+        return np.asarray(self.problem.self_h - self.problem.self_G @ self.u)
 
     @property
     def pair_links(self) -> list[str]:
@@ -502,21 +521,18 @@ class SafetyFilter:
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, Obstacle):
                 raise ParameterError(f"obstacles[{i}] must be a wbsafe.Obstacle, got {type(ob).__name__}")
-        kin = KinematicState(robot, qv)  # qv is checked already
+        J_world, oMi = KinematicState.joints(robot, qv)  # qv is checked already
         t1 = time.perf_counter()
         if obstacles:
             means = np.array([ob.mean for ob in obstacles])
             covs = np.array([ob.cov for ob in obstacles])
             radii = np.array([ob.radius for ob in obstacles])
-            # Obstacles are validated at construction: the unchecked path
-            pairs = kin.obstacle_pairs_trusted(np.ascontiguousarray(means[:, :3]), radii, self.influence_distance)
         else:
-            means, covs = np.zeros((0, 6)), np.zeros((0, 6, 6))
-            pairs = kin.obstacle_pairs(np.zeros((0, 3)), np.zeros(0))
-        if self.self_collision and len(robot.self_collision_pairs):
-            sp = kin.self_pairs(max_distance=self.self_influence_distance)
-        else:
-            sp = kin.self_pairs(max_distance=-np.inf)
+            means, covs, radii = np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros(0)
+        # every pair in one compiled call; obstacles are validated at construction
+        self_reach = self.self_influence_distance if self.self_collision else -np.inf
+        _, pairs, sp = KinematicState.with_pairs(robot, qv, J_world, oMi, np.ascontiguousarray(means[:, :3]), radii,
+                                                 self.influence_distance, self_reach)
         t2 = time.perf_counter()
         if len(pairs):
             geom = PairGeometry.trusted(pairs.p, pairs.J, pairs.d_s, pairs.obstacle)
@@ -565,19 +581,12 @@ class SafetyFilter:
         timings = dict(fp.timings)
         timings["solve"] = t_end - t_solve
         timings["total"] = t_end - t_start
-        margin = -fp.obstacle_constraints.residual(u)
-        violated = (np.nonzero(margin < -1e-9)[0] if status != FilterStatus.SOLVED
-                    else np.zeros(0, dtype=np.int64))
         return FilterResult(
             u=u,
             status=status,
             solver=solver,
             pairs=fp.pairs,
-            pair_margin=margin,
-            active=margin < 1e-6,
             slack=slack,
-            violated=violated,
-            self_margin=fp.self_h - fp.self_G @ u,
             nominal_valid=nominal_valid,
             iterations=iters,
             timings=timings,

@@ -237,22 +237,25 @@ def _clamp01(v: float) -> float:
 
 
 @njit(cache=True)
-def _closest_segment_segment(a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArray) -> tuple[float, float]:
-    """Parameters ``(s, t)`` in [0, 1] of the closest points of two segments (clamped normal equations)."""
-    d1 = b1 - a1
-    d2 = b2 - a2
-    r = a1 - a2
-    a = float(d1 @ d1)
-    e = float(d2 @ d2)
-    f = float(d2 @ r)
+def _closest_segment_segment(
+    d1x: float, d1y: float, d1z: float, d2x: float, d2y: float, d2z: float, rx: float, ry: float, rz: float
+) -> tuple[float, float]:
+    """Parameters ``(s, t)`` in [0, 1] of the closest points ``a1 + s d1``, ``a2 + t d2`` of
+    two segments (clamped normal equations); ``d1 = b1 - a1``, ``d2 = b2 - a2``, ``r = a1 - a2``.
+
+    Scalar arguments: small temporary arrays cost an allocation each in compiled code.
+    """
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
     if a <= 1e-24 and e <= 1e-24:
         return 0.0, 0.0
     if a <= 1e-24:
         return 0.0, _clamp01(f / e)
-    c = float(d1 @ r)
+    c = d1x * rx + d1y * ry + d1z * rz
     if e <= 1e-24:
         return _clamp01(-c / a), 0.0
-    bb = float(d1 @ d2)
+    bb = d1x * d2x + d1y * d2y + d1z * d2z
     denom = a * e - bb * bb
     s = 0.0
     if denom > 1e-12 * a * e:
@@ -288,25 +291,29 @@ def segment_pairs(
     cnt = 0
     for s_ in range(S):
         i, j = pairs[s_, 0], pairs[s_, 1]
-        mi = 0.5 * (a[i] + b[i])
-        mj = 0.5 * (a[j] + b[j])
-        g = mi - mj
-        if np.sqrt(g @ g) - reach[i] - reach[j] >= max_distance:
+        # midpoint distance minus the reaches: a cheap lower bound on the surface distance
+        gx = 0.5 * (a[i, 0] + b[i, 0] - a[j, 0] - b[j, 0])
+        gy = 0.5 * (a[i, 1] + b[i, 1] - a[j, 1] - b[j, 1])
+        gz = 0.5 * (a[i, 2] + b[i, 2] - a[j, 2] - b[j, 2])
+        if np.sqrt(gx * gx + gy * gy + gz * gz) - reach[i] - reach[j] >= max_distance:
             continue
-        s, t = _closest_segment_segment(a[i], b[i], a[j], b[j])
-        q1 = a[i] + s * (b[i] - a[i])
-        q2 = a[j] + t * (b[j] - a[j])
-        dv = q1 - q2
-        cd = np.sqrt(dv @ dv)
+        d1x, d1y, d1z = b[i, 0] - a[i, 0], b[i, 1] - a[i, 1], b[i, 2] - a[i, 2]
+        d2x, d2y, d2z = b[j, 0] - a[j, 0], b[j, 1] - a[j, 1], b[j, 2] - a[j, 2]
+        s, t = _closest_segment_segment(d1x, d1y, d1z, d2x, d2y, d2z, a[i, 0] - a[j, 0], a[i, 1] - a[j, 1],
+                                        a[i, 2] - a[j, 2])
+        q1x, q1y, q1z = a[i, 0] + s * d1x, a[i, 1] + s * d1y, a[i, 2] + s * d1z
+        q2x, q2y, q2z = a[j, 0] + t * d2x, a[j, 1] + t * d2y, a[j, 2] + t * d2z
+        vx, vy, vz = q1x - q2x, q1y - q2y, q1z - q2z
+        cd = np.sqrt(vx * vx + vy * vy + vz * vz)
         dd = cd - radius[i] - radius[j]
         if dd >= max_distance:
             continue
         rows[cnt] = s_
-        p1[cnt] = q1
-        p2[cnt] = q2
+        p1[cnt, 0], p1[cnt, 1], p1[cnt, 2] = q1x, q1y, q1z
+        p2[cnt, 0], p2[cnt, 1], p2[cnt, 2] = q2x, q2y, q2z
         dist[cnt] = dd
         if cd > 1e-12:
-            n[cnt] = dv / cd
+            n[cnt, 0], n[cnt, 1], n[cnt, 2] = vx / cd, vy / cd, vz / cd
         else:
             n[cnt, 0], n[cnt, 1], n[cnt, 2] = 0.0, 0.0, 1.0
         cnt += 1
@@ -414,3 +421,24 @@ def self_pair_arrays(
         kept[i, 0] = pairs[rows[i], 0]
         kept[i, 1] = pairs[rows[i], 1]
     return kept, dist, p1, p2, n, distance_gradients(p1, p2, n, kept, J_world, support)
+
+
+@njit(cache=True)
+def step_pair_arrays(
+    oMi: FloatArray, cap_joint: IntArray, cap_ends: FloatArray, radius: FloatArray, use: NDArray[np.bool_],
+    centres: FloatArray, radii: FloatArray, max_distance: float, self_pairs: IntArray, reach: FloatArray,
+    self_max_distance: float, J_world: FloatArray, support: FloatArray,
+) -> tuple[FloatArray, FloatArray,
+           tuple[IntArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+           tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]]:
+    """One control step's geometry in one compiled call: :func:`capsule_endpoints`,
+    :func:`obstacle_pair_arrays` and :func:`self_pair_arrays` (the safety filter's path;
+    each numba call costs about a microsecond of dispatch, each returned array a third).
+
+    Returns ``(a, b, obstacle_fields, self_fields)``: the capsule end points (K, 3) and the
+    fields of :class:`ObstaclePairs` and :class:`SelfPairs` in order.
+    """
+    a, b = capsule_endpoints(oMi, cap_joint, cap_ends)
+    obs = obstacle_pair_arrays(a, b, radius, use, centres, radii, max_distance, J_world, support)
+    slf = self_pair_arrays(a, b, radius, self_pairs, reach, self_max_distance, J_world, support)
+    return a, b, obs, slf

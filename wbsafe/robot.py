@@ -44,6 +44,7 @@ from wbsafe.geometry import (
     point_jacobians,
     segment_pairs,
     self_pair_arrays,
+    step_pair_arrays,
 )
 from wbsafe.robot_spec import (
     CapsuleOverride,
@@ -643,12 +644,38 @@ class KinematicState:
     def __init__(self, robot: Robot, q: FloatArray) -> None:
         self.robot = robot
         self.q = q
+        self.J_world, oMi = self.joints(robot, q)
+        self.a, self.b = capsule_endpoints(oMi, robot._cap_joint, robot._cap_ends_joint)
+
+    @staticmethod
+    def joints(robot: Robot, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """World Jacobian ``J_world`` (6, nv) of all joints and the joint placements ``oMi``
+        (nj, 4, 4) at ``q`` (one Pinocchio call, then compiled forward kinematics)."""
         model, data = robot.model, robot.data
         pin.computeJointJacobians(model, data, q)
-        self.J_world = np.array(data.J)
         fk = robot._fk_tables
         oMi = joint_placements(q, *fk) if fk is not None else np.array(data.oMi)
-        self.a, self.b = capsule_endpoints(oMi, robot._cap_joint, robot._cap_ends_joint)
+        return np.array(data.J), oMi
+
+    @classmethod
+    def with_pairs(cls, robot: Robot, q: FloatArray, J_world: FloatArray, oMi: FloatArray, centres: FloatArray,
+                   radii: FloatArray, max_distance: float, self_max_distance: float
+                   ) -> tuple[KinematicState, ObstaclePairs, SelfPairs]:
+        """The state at ``q`` with its :meth:`obstacle_pairs_trusted` and :meth:`self_pairs`,
+        from :meth:`joints`' output, the geometry in one compiled call
+        (:func:`wbsafe.geometry.step_pair_arrays`): the safety filter's per-step path.
+        Obstacle inputs as for :meth:`obstacle_pairs_trusted` (validated)."""
+        self = cls.__new__(cls)
+        self.robot = robot
+        self.q = q
+        self.J_world = J_world
+        self.a, self.b, obs, slf = step_pair_arrays(
+            oMi, robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius, robot._cap_movable, centres, radii,
+            float(max_distance), robot.self_collision_pairs, robot._cap_reach, float(self_max_distance),
+            J_world, robot._cap_support,
+        )
+        pairs, dist, p1, p2, n, grad = slf
+        return self, ObstaclePairs(*obs), SelfPairs(pair=pairs, distance=dist, p1=p1, p2=p2, normal=n, gradient=grad)
 
     def ee_placement(self) -> pin.SE3:
         """World placement of the end-effector frame."""

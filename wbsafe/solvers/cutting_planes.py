@@ -34,7 +34,7 @@ import time
 import numpy as np
 from numba import njit
 
-from wbsafe.solvers.base import ConicProblem, FloatArray, Solution, SolverBackend, cone_values
+from wbsafe.solvers.base import ConicProblem, FloatArray, Solution, SolverBackend
 from wbsafe.solvers.daqp_ import solve_qp_daqp
 from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, STATUS_NAMES, solve_qp_dual
 
@@ -107,11 +107,28 @@ def _linearise(
 @njit(cache=True)
 def _merit(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
            x: FloatArray, mu: float, smooth: float) -> float:
-    f = cone_values(A, b, c, d, x, smooth)
-    val = 0.5 * float(x @ (P @ x)) + float(q @ x)
-    for i in range(f.shape[0]):
-        if f[i] > 0.0:
-            val += mu * f[i]
+    """``1/2 x^T P x + q^T x + mu sum_i max(0, f_i(x))`` (loops: a BLAS call costs more here)."""
+    n = x.shape[0]
+    val = 0.0
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += P[i, j] * x[j]
+        val += x[i] * (0.5 * acc + q[i])
+    k, m, _ = A.shape
+    for i in range(k):
+        s = 0.0
+        for r in range(m):
+            y = b[i, r]
+            for j in range(n):
+                y += A[i, r, j] * x[j]
+            s += y * y
+        lin = d[i]
+        for j in range(n):
+            lin += c[i, j] * x[j]
+        f = np.sqrt(s + smooth * smooth) - lin
+        if f > 0.0:
+            val += mu * f
     return val
 
 
@@ -122,11 +139,41 @@ def _line_search(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: 
     mu = 2.0 * np.max(lam) + 1.0 if lam.shape[0] else 1.0  # every cone may have been pruned
     m0 = _merit(P, q, A, b, c, d, x, mu, smooth)
     t = 1.0
+    xt = np.empty(x.shape[0])
     for _ in range(8):
-        if _merit(P, q, A, b, c, d, x + t * step, mu, smooth) <= m0 - 1e-12:
+        for j in range(x.shape[0]):
+            xt[j] = x[j] + t * step[j]
+        if _merit(P, q, A, b, c, d, xt, mu, smooth) <= m0 - 1e-12:
             return t
         t *= 0.5
     return 1.0  # no decrease found (at the optimum to round-off): take the full step
+
+
+@njit(cache=True)
+def _spd_solve(P: FloatArray, rhs: FloatArray) -> FloatArray:
+    """``P^{-1} rhs`` for a small symmetric positive definite ``P`` (Cholesky in loops;
+    LAPACK's call overhead dominates at these sizes)."""
+    n = rhs.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = P[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = np.sqrt(s) if i == j else s / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = rhs[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+    return x
 
 
 @njit(cache=True)
@@ -190,16 +237,19 @@ def _sqp(
     G_qp[:r0] = G
     h_qp = np.empty(r0 + k)
     h_qp[:r0] = h
-    x = np.empty(n)
-    x[:] = np.linalg.solve(P, -q)
+    x = _spd_solve(P, -q)
     for j in range(n):
         x[j] = min(max(x[j], lb[j]), ub[j])
     lam = np.zeros(k)
     step_norm = np.inf
     for it in range(1, max_iter + 1):
         fmax = _linearise(A, b, c, d, x, lam, P, q, H, f_qp, G_qp, h_qp, r0, smooth)
-        if fmax <= tol and step_norm <= step_tol * (1.0 + np.sqrt(x @ x)):
-            return _CONVERGED, x, it - 1, SOLVED
+        if fmax <= tol:
+            x2 = 0.0
+            for j in range(n):
+                x2 += x[j] * x[j]
+            if step_norm <= step_tol * (1.0 + np.sqrt(x2)):
+                return _CONVERGED, x, it - 1, SOLVED
         x_new, lam_qp, status, _ = solve_qp_dual(H, f_qp, lb, ub, G_qp, h_qp, 0)
         if status == INFEASIBLE:
             return _QP_INFEASIBLE, np.zeros(n), it, status
@@ -209,8 +259,11 @@ def _sqp(
             lam[i] = max(lam_qp[2 * n + r0 + i], 0.0)
         step: FloatArray = x_new - x
         t = _line_search(P, q, A, b, c, d, x, step, lam, smooth)
-        x = x + t * step
-        step_norm = float(t * np.sqrt(step @ step))
+        s2 = 0.0
+        for j in range(n):
+            x[j] += t * step[j]
+            s2 += step[j] * step[j]
+        step_norm = t * np.sqrt(s2)
     return _ROUND_LIMIT, np.zeros(n), max_iter, SOLVED
 
 

@@ -139,8 +139,18 @@ def solve_qp_dual(
             Linv[i, j] = s / L[i, i]
     J = Linv.T.copy()
     # unconstrained minimum x = -J J^T f
-    tmp = J.T @ f
-    x = -(J @ tmp)
+    tmp = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += J[k, i] * f[k]
+        tmp[i] = acc
+    x = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += J[i, k] * tmp[k]
+        x[i] = -acc
     R = np.zeros((n, n))
     act = np.zeros(n, dtype=np.int64)
     u = np.zeros(n + 1)
