@@ -546,7 +546,7 @@ class SafetyFilter:
         W = self._weight_matrix(qv)
         # a linear method's rows join the linear block; a cone method's rows stay cones
         # (a row whose cone part is zero is still exact as a cone)
-        cone_part = cons.m > 0 and bool(cons.A.any() or cons.b.any())
+        cone_part = cons.m > 0 and bool(cons.b.any() or cons.A.any())
         if not cone_part:  # e.g. a DR method with zero covariance
             G, h = np.vstack((self_G, -cons.c)), np.concatenate((self_h, cons.d))
             cA, cb, cc, cd = cons.A[:0], cons.b[:0], cons.c[:0], cons.d[:0]

@@ -12,6 +12,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from wbsafe.ambiguity import surrogate_kernel
+
 FloatArray = NDArray[np.float64]
 
 
@@ -76,18 +78,20 @@ def scaled_cones(
 @njit(cache=True)
 def tight_rows(
     p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], d_s: FloatArray, means: FloatArray,
-    surrogate: FloatArray, alpha: float, margin: float, tau_eps: float, m1: float, m2: float, eps: float,
+    covs: FloatArray, kappa: float, alpha: float, margin: float, tau_eps: float, m1: float, m2: float, eps: float,
     joint: bool, markov: bool,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool]:
     """Every row of the tight DR-CBF (``drcbf_tight`` module docstring) in one pass.
 
-    ``surrogate`` is :func:`wbsafe.ambiguity.surrogate_kernel`'s (6, M) output. Per
-    obstacle ``C_xi = 2 r_xi + 2 tau sqrt(lam_xi)``, ``C_v = 2 r_v + 2 tau sqrt(lam_v)``,
+    The surrogate constants come from :func:`wbsafe.ambiguity.surrogate_kernel` of
+    ``covs`` (M, 6, 6) and ``kappa``, called inside. Per obstacle ``C_xi = 2 r_xi + 2 tau sqrt(lam_xi)``, ``C_v = 2 r_v + 2 tau sqrt(lam_v)``,
     ``T`` by the chosen tail; per pair the nominal row with ``d = d_s + margin``, the cone
     ``A = C_xi J``, ``b = C_xi (alpha delta - mu_v)`` (+ the row ``C_xi ||delta||`` for the
     joint ball) and ``d = d_nom - C_v ||delta|| - T`` (per-block) or ``d_nom - T`` (joint).
-    Returns ``(A, b, c, d, any_cone)``; ``any_cone`` is False when every ``C_xi`` is 0.
+    Returns ``(A, b, c, d, any_cone)``; ``any_cone`` is False when the ``C_xi`` of every
+    pair's obstacle is 0 (the rows are linear then).
     """
+    surrogate = surrogate_kernel(covs, kappa, joint)
     M = surrogate.shape[1]
     P = p.shape[0]
     nv = J.shape[2]
@@ -104,13 +108,13 @@ def tight_rows(
             T[o] = (r_v * r_v + 3.0 * lam_v) / (alpha * eps)
         else:
             T[o] = (r_v * r_v + 2.0 * r_v * np.sqrt(lam_v) * m1 + lam_v * m2) / alpha
-        any_cone = any_cone or C_xi[o] != 0.0
     A = np.zeros((P, m, nv))
     b = np.zeros((P, m))
     c = np.empty((P, nv))
     d = np.empty(P)
     for i in range(P):
         o = obstacle[i]
+        any_cone = any_cone or C_xi[o] != 0.0
         d2 = 0.0
         dm = 0.0
         for k in range(3):

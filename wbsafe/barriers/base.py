@@ -212,6 +212,17 @@ class ConstraintBatch:
             )
 
     @classmethod
+    def trusted(cls, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray) -> ConstraintBatch:
+        """A batch from arrays whose shapes are right by construction (a compiled kernel's
+        output), without the checks: the per-step path."""
+        self = object.__new__(cls)
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "c", c)
+        object.__setattr__(self, "d", d)
+        return self
+
+    @classmethod
     def empty(cls, nv: int, m: int = 0) -> ConstraintBatch:
         """A batch with no constraints on ``u`` of dimension ``nv``."""
         return cls(np.zeros((0, m, nv)), np.zeros((0, m)), np.zeros((0, nv)), np.zeros(0))
@@ -512,4 +523,4 @@ class Barrier(abc.ABC):
     @staticmethod
     def _linear_batch(c: FloatArray, d: FloatArray) -> ConstraintBatch:
         P, nv = c.shape
-        return ConstraintBatch(np.zeros((P, 0, nv)), np.zeros((P, 0)), c, d)
+        return ConstraintBatch.trusted(np.zeros((P, 0, nv)), np.zeros((P, 0)), c, d)

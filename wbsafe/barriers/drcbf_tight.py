@@ -9,7 +9,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from wbsafe.ambiguity import AMBIGUITY_MODES, AmbiguityMode, chi3_tail_moments, surrogate_arrays, surrogate_kernel, tau
+from wbsafe.ambiguity import AMBIGUITY_MODES, AmbiguityMode, chi3_tail_moments, surrogate_arrays, tau
 from wbsafe.barriers._kernels import scaled_cones, tight_rows
 from wbsafe.barriers.base import (
     Barrier,
@@ -127,14 +127,14 @@ class DrcbfTightBarrier(Barrier):
         """The filter's per-step path: the same rows as :meth:`constraints`, built by one
         compiled pass (:func:`~wbsafe.barriers._kernels.tight_rows`) instead of array
         operations (tested equal)."""
-        sur = surrogate_kernel(np.ascontiguousarray(covs, dtype=np.float64), self.kappa, self.ambiguity == "joint")
         A, b, c, d, any_cone = tight_rows(
-            geom.p, geom.J, geom.obstacle, geom.d_s, np.ascontiguousarray(means, dtype=np.float64), sur, self.alpha,
-            self.margin, self._tau, self._m1, self._m2, self.eps, self.ambiguity == "joint", self.tail == "markov",
+            geom.p, geom.J, geom.obstacle, geom.d_s, np.ascontiguousarray(means, dtype=np.float64),
+            np.ascontiguousarray(covs, dtype=np.float64), self.kappa, self.alpha, self.margin, self._tau, self._m1,
+            self._m2, self.eps, self.ambiguity == "joint", self.tail == "markov",
         )
         if not any_cone:
             return self._linear_batch(c, d)
-        return ConstraintBatch(A, b, c, d)
+        return ConstraintBatch.trusted(A, b, c, d)
 
     def _terms(self, geom: PairGeometry, st: PairStates) -> tuple[FloatArray, FloatArray, FloatArray]:
         C_xi, C_v, T = self._obstacle_terms(st.covs)  # once per obstacle

@@ -178,9 +178,10 @@ def _spd_solve(P: FloatArray, rhs: FloatArray) -> FloatArray:
 
 @njit(cache=True)
 def _prune_slack_cones(
-    A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, lb: FloatArray, ub: FloatArray
+    A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, lb: FloatArray, ub: FloatArray, tol: float = 0.0
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The cones that some ``x`` in the box could violate (the others are dropped).
+    """The cones, tightened by ``tol`` (``d - tol``), that some ``x`` in the box could
+    violate (the others are dropped).
 
     Over the box ``|x_j| <= s_j = max(|lb_j|, |ub_j|)``, ``||A x + b|| - c^T x - d <=
     ||b|| + sum_j ||A_:j|| s_j + sum_j |c_j| s_j - d``; a cone whose bound is ``<= 0``
@@ -191,7 +192,7 @@ def _prune_slack_cones(
     keep = np.zeros(k, dtype=np.bool_)
     nk = 0
     for i in range(k):
-        w = -d[i]
+        w = tol - d[i]
         s = 0.0
         for r in range(m):
             s += b[i, r] * b[i, r]
@@ -215,7 +216,7 @@ def _prune_slack_cones(
             A2[t] = A[i]
             b2[t] = b[i]
             c2[t] = c[i]
-            d2[t] = d[i]
+            d2[t] = d[i] - tol
             t += 1
     return A2, b2, c2, d2
 
@@ -226,8 +227,11 @@ def _sqp(
     A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, tol: float, step_tol: float, max_iter: int,
     smooth: float,
 ) -> tuple[int, FloatArray, int, int]:
-    """The SQP rounds in one compiled call; returns ``(outcome, x, rounds, qp_status)``."""
-    A, b, c, d = _prune_slack_cones(A, b, c, d, lb, ub)
+    """The SQP rounds in one compiled call; returns ``(outcome, x, rounds, qp_status)``.
+
+    The cones are tightened by ``tol`` (``d - tol``) while iterating (module docstring).
+    """
+    A, b, c, d = _prune_slack_cones(A, b, c, d, lb, ub, tol)
     k = A.shape[0]
     n = q.shape[0]
     r0 = G.shape[0]
@@ -300,7 +304,7 @@ class CuttingPlaneBackend(SolverBackend):
         A = np.ascontiguousarray(A)
         b = np.ascontiguousarray(b)
         c = np.ascontiguousarray(c)
-        d = problem.d - self.tol
+        d = np.ascontiguousarray(problem.d)
         outcome, x, it, qp_status = _sqp(P, q, lb, ub, G, h, A, b, c, d, self.tol, self.step_tol, self.max_iter,
                                          self.smooth)
         if outcome == _CONVERGED:
@@ -309,7 +313,7 @@ class CuttingPlaneBackend(SolverBackend):
             return Solution(False, x, "QP infeasible", self.name, it, time.perf_counter() - t0)
         if outcome == _ROUND_LIMIT:
             return Solution(False, x, "round limit", self.name, it, time.perf_counter() - t0)
-        return self._solve_with_daqp(problem, A, b, c, d, t0)
+        return self._solve_with_daqp(problem, A, b, c, d - self.tol, t0)
 
     def _solve_with_daqp(self, problem: ConicProblem, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
                          t0: float) -> Solution:
