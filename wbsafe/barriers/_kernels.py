@@ -85,7 +85,8 @@ def tight_rows(
 
     The surrogate constants come from :func:`wbsafe.ambiguity.surrogate_kernel` of
     ``covs`` (M, 6, 6) and ``kappa``, called inside. Per obstacle
-    ``C_xi = 2 r_xi + 2 tau sqrt(lam_xi)``, ``C_v = 2 r_v + 2 tau sqrt(lam_v)``, ``T`` by the chosen tail; per pair the nominal row with ``d = d_s + margin``, the cone
+    ``C_xi = 2 r_xi + 2 tau sqrt(lam_xi)``, ``C_v = 2 r_v + 2 tau sqrt(lam_v)``, ``T`` by
+    the chosen tail; per pair the nominal row with ``d = d_s + margin``, the cone
     ``A = C_xi J``, ``b = C_xi (alpha delta - mu_v)`` (+ the row ``C_xi ||delta||`` for the
     joint ball) and ``d = d_nom - C_v ||delta|| - T`` (per-block) or ``d_nom - T`` (joint).
     Returns ``(A, b, c, d, any_cone)``; ``any_cone`` is False when the ``C_xi`` of every
