@@ -53,7 +53,9 @@ from wbsafe.exceptions import ParameterError, ShapeError
 from wbsafe.geometry import ObstaclePairs, SelfPairs
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
-from wbsafe.solvers.dual_qp import SOLVED, solve_qp_dual
+from wbsafe.solvers.base import _max_violation
+from wbsafe.solvers.cutting_planes import SQP_CONVERGED, CuttingPlaneBackend, sqp_socp
+from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, solve_qp_dual
 
 FloatArray = NDArray[np.float64]
 
@@ -103,6 +105,51 @@ def _relaxed_linear_qp(
         G[i, nv + i] = -1.0
     x, _, status, it = solve_qp_dual(P, q, lb, ub, G, h_rows, 0)
     return x, status, it
+
+
+#: outcomes of :func:`_first_solve`
+_PASSED, _SOLVED, _INFEASIBLE, _FAILED = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def _first_solve(
+    u_nom: FloatArray, diagonal: bool, P: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray, G: FloatArray,
+    h: FloatArray, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, cones: bool, tol: float,
+    step_tol: float, max_iter: int, smooth: float,
+) -> tuple[int, FloatArray, int]:
+    """The first try of every step in one compiled call: the passthrough test, then the
+    default backend's solve (``cuts``: :func:`~wbsafe.solvers.cutting_planes.sqp_socp` for
+    cones, ``dual``: :func:`~wbsafe.solvers.dual_qp.solve_qp_dual` for linear rows).
+
+    Passthrough: ``u_nom`` clipped to the box is the answer when it satisfies every
+    constraint and clipping is the box optimum (a diagonal weight, or nothing clipped).
+    Returns ``(outcome, x, iterations)``: ``_PASSED`` or ``_SOLVED`` (``x`` within the
+    box), ``_INFEASIBLE`` (proved by an infeasible QP over implied cuts), ``_FAILED``
+    (numerical trouble or round limit: the caller retries with the backend).
+    """
+    n = u_nom.shape[0]
+    x = np.empty(n)
+    unclipped = True
+    for j in range(n):
+        x[j] = min(max(u_nom[j], lb[j]), ub[j])
+        unclipped = unclipped and x[j] == u_nom[j]
+    if (diagonal or unclipped) and _max_violation(lb, ub, G, h, A, b, c, d, x) <= 0.0:
+        return _PASSED, x, 0
+    if cones:
+        outcome, x, it, status = sqp_socp(P, q, lb, ub, G, h, A, b, c, d, tol, step_tol, max_iter, smooth)
+        if status == INFEASIBLE:
+            return _INFEASIBLE, x, it
+        code = _SOLVED if outcome == SQP_CONVERGED else _FAILED
+    else:
+        x, _, status, it = solve_qp_dual(P, q, lb, ub, G, h, 0)
+        if status == INFEASIBLE:
+            return _INFEASIBLE, x, it
+        code = _SOLVED if status == SOLVED else _FAILED
+    for j in range(n):
+        if not np.isfinite(x[j]):
+            return _FAILED, x, it
+        x[j] = min(max(x[j], lb[j]), ub[j])  # solvers meet bounds to their tolerance
+    return code, x, it
 
 
 @njit(cache=True)
@@ -424,7 +471,9 @@ class SafetyFilter:
         self._relaxed_solver = make_solver("clarabel")
         self._relax_barrier: Barrier | None = None
         self._qp_relaxed_solver = make_solver("dual")
-        self._solver_cache: dict[str, SolverBackend] = {}
+        #: the default cone backend; :func:`_first_solve` runs its algorithm with its settings
+        self._cuts = CuttingPlaneBackend()
+        self._solver_cache: dict[str, SolverBackend] = {"cuts": self._cuts}
         self._capsule_links = [c.link for c in robot.capsules]
         self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi = self._limit_indices()
 
@@ -608,13 +657,25 @@ class SafetyFilter:
         prob = fp.problem
         n_slack = len(fp.pairs) + len(fp.self_h)
         zero_slack = np.zeros(n_slack)
-        x = self._passthrough(fp)
-        if x is not None:
-            return x, FilterStatus.SOLVED, "passthrough", 0, zero_slack, 1.0
         backend = self._solver(prob.has_cones)
-        sol = backend.solve(prob)
-        if sol.found and np.all(np.isfinite(sol.x)):
-            return self._clip(sol.x, fp), FilterStatus.SOLVED, sol.solver, sol.iterations, zero_slack, 1.0
+        outcome = _FAILED
+        if self._solver_override is None:  # the default backends: passthrough and solve in one compiled call
+            cuts = self._cuts
+            outcome, x, iters = _first_solve(fp.u_nom, not isinstance(self._weights, str), prob.P, prob.q, prob.lb,
+                                             prob.ub, prob.G, prob.h, prob.A, prob.b, prob.c, prob.d, prob.has_cones,
+                                             cuts.tol, cuts.step_tol, cuts.max_iter, cuts.smooth)
+            if outcome == _PASSED:
+                return x, FilterStatus.SOLVED, "passthrough", 0, zero_slack, 1.0
+            if outcome == _SOLVED:
+                return x, FilterStatus.SOLVED, backend.name, iters, zero_slack, 1.0
+        else:
+            x_pass = self._passthrough(fp)
+            if x_pass is not None:
+                return x_pass, FilterStatus.SOLVED, "passthrough", 0, zero_slack, 1.0
+        if outcome != _INFEASIBLE:  # an override, or numerical trouble: the backend with its own fallbacks
+            sol = backend.solve(prob)
+            if sol.found and np.all(np.isfinite(sol.x)):
+                return self._clip(sol.x, fp), FilterStatus.SOLVED, sol.solver, sol.iterations, zero_slack, 1.0
         soft = self.relaxation_rows(fp)
         slack_qp = self._slack_qp(fp, soft) if soft.m == 0 else None
         if self.blend_steps and prob.has_cones and slack_qp is not None:

@@ -38,8 +38,8 @@ from wbsafe.solvers.base import ConicProblem, FloatArray, Solution, SolverBacken
 from wbsafe.solvers.daqp_ import solve_qp_daqp
 from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, STATUS_NAMES, solve_qp_dual
 
-#: outcome codes of :func:`_sqp`
-_CONVERGED, _QP_INFEASIBLE, _ROUND_LIMIT, _QP_FAILED = 0, 1, 2, 3
+#: outcome codes of :func:`sqp_socp`
+SQP_CONVERGED, _QP_INFEASIBLE, _ROUND_LIMIT, _QP_FAILED = 0, 1, 2, 3
 
 
 @njit(cache=True)
@@ -222,12 +222,17 @@ def _prune_slack_cones(
 
 
 @njit(cache=True)
-def _sqp(
+def sqp_socp(
     P: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray,
     A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, tol: float, step_tol: float, max_iter: int,
     smooth: float,
 ) -> tuple[int, FloatArray, int, int]:
-    """The SQP rounds in one compiled call; returns ``(outcome, x, rounds, qp_status)``.
+    """The SQP rounds of the module docstring in one compiled call (the cone problem of
+    :class:`~wbsafe.solvers.base.ConicProblem` as arrays, C-contiguous).
+
+    Returns ``(outcome, x, rounds, qp_status)``: ``outcome`` is ``SQP_CONVERGED`` (``x``
+    optimal), QP infeasible (``qp_status`` ``INFEASIBLE``: the SOCP is infeasible), round
+    limit, or a failed QP (numerical trouble).
 
     The cones are tightened by ``tol`` (``d - tol``) while iterating (module docstring).
     """
@@ -253,7 +258,7 @@ def _sqp(
             for j in range(n):
                 x2 += x[j] * x[j]
             if step_norm <= step_tol * (1.0 + np.sqrt(x2)):
-                return _CONVERGED, x, it - 1, SOLVED
+                return SQP_CONVERGED, x, it - 1, SOLVED
         x_new, lam_qp, status, _ = solve_qp_dual(H, f_qp, lb, ub, G_qp, h_qp, 0)
         if status == INFEASIBLE:
             return _QP_INFEASIBLE, np.zeros(n), it, status
@@ -305,9 +310,9 @@ class CuttingPlaneBackend(SolverBackend):
         b = np.ascontiguousarray(b)
         c = np.ascontiguousarray(c)
         d = np.ascontiguousarray(problem.d)
-        outcome, x, it, qp_status = _sqp(P, q, lb, ub, G, h, A, b, c, d, self.tol, self.step_tol, self.max_iter,
+        outcome, x, it, qp_status = sqp_socp(P, q, lb, ub, G, h, A, b, c, d, self.tol, self.step_tol, self.max_iter,
                                          self.smooth)
-        if outcome == _CONVERGED:
+        if outcome == SQP_CONVERGED:
             return Solution(True, x, "solved", self.name, it, time.perf_counter() - t0)
         if outcome == _QP_INFEASIBLE:
             return Solution(False, x, "QP infeasible", self.name, it, time.perf_counter() - t0)
