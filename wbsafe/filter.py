@@ -473,7 +473,8 @@ class SafetyFilter:
         self._qp_relaxed_solver = make_solver("dual")
         #: the default cone backend; :func:`_first_solve` runs its algorithm with its settings
         self._cuts = CuttingPlaneBackend()
-        self._solver_cache: dict[str, SolverBackend] = {"cuts": self._cuts}
+        self._dual = make_solver("dual")  # the default linear backend
+        self._solver_cache: dict[str, SolverBackend] = {"cuts": self._cuts, "dual": self._dual}
         self._capsule_links = [c.link for c in robot.capsules]
         self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi = self._limit_indices()
 
@@ -509,6 +510,8 @@ class SafetyFilter:
 
     def _solver(self, has_cones: bool) -> SolverBackend:
         s = self._solver_override
+        if s is None:
+            return self._cuts if has_cones else self._dual
         if isinstance(s, SolverBackend):
             return s
         name = s if s is not None else ("cuts" if has_cones else "dual")
@@ -580,8 +583,8 @@ class SafetyFilter:
             means, covs, radii = np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros(0)
         # every pair in one compiled call; obstacles are validated at construction
         self_reach = self.self_influence_distance if self.self_collision else -np.inf
-        _, pairs, sp = KinematicState.with_pairs(robot, qv, J_world, oMi, np.ascontiguousarray(means[:, :3]), radii,
-                                                 self.influence_distance, self_reach)
+        pairs, sp = KinematicState.step_pairs(robot, J_world, oMi, np.ascontiguousarray(means[:, :3]), radii,
+                                              self.influence_distance, self_reach)
         t2 = time.perf_counter()
         if len(pairs):
             geom = PairGeometry.trusted(pairs.p, pairs.J, pairs.d_s, pairs.obstacle)
@@ -592,10 +595,10 @@ class SafetyFilter:
         self_G = -sp.gradient
         self_h = self.self_alpha * (sp.distance - self.self_margin)
         lb, ub = self._bounds(qv)
-        W = self._weight_matrix(qv)
+        W = self._identity if self._weights is None else self._weight_matrix(qv)
         # a linear method's rows join the linear block; a cone method's rows stay cones
         # (a row whose cone part is zero is still exact as a cone)
-        cone_part = cons.m > 0 and bool(cons.b.any() or cons.A.any())
+        cone_part = cons.has_cone_part
         if not cone_part:  # e.g. a DR method with zero covariance
             G, h = np.vstack((self_G, -cons.c)), np.concatenate((self_h, cons.d))
             cA, cb, cc, cd = cons.A[:0], cons.b[:0], cons.c[:0], cons.d[:0]

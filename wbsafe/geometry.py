@@ -428,17 +428,16 @@ def step_pair_arrays(
     oMi: FloatArray, cap_joint: IntArray, cap_ends: FloatArray, radius: FloatArray, use: NDArray[np.bool_],
     centres: FloatArray, radii: FloatArray, max_distance: float, self_pairs: IntArray, reach: FloatArray,
     self_max_distance: float, J_world: FloatArray, support: FloatArray,
-) -> tuple[FloatArray, FloatArray,
-           tuple[IntArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+) -> tuple[tuple[IntArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
            tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]]:
     """One control step's geometry in one compiled call: :func:`capsule_endpoints`,
     :func:`obstacle_pair_arrays` and :func:`self_pair_arrays` (the safety filter's path;
     each numba call costs about a microsecond of dispatch, each returned array a third).
 
-    Returns ``(a, b, obstacle_fields, self_fields)``: the capsule end points (K, 3) and the
-    fields of :class:`ObstaclePairs` and :class:`SelfPairs` in order.
+    Returns ``(obstacle_fields, self_fields)``: the fields of :class:`ObstaclePairs` and
+    :class:`SelfPairs` in order.
     """
     a, b = capsule_endpoints(oMi, cap_joint, cap_ends)
     obs = obstacle_pair_arrays(a, b, radius, use, centres, radii, max_distance, J_world, support)
     slf = self_pair_arrays(a, b, radius, self_pairs, reach, self_max_distance, J_world, support)
-    return a, b, obs, slf
+    return obs, slf

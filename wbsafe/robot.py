@@ -657,25 +657,20 @@ class KinematicState:
         oMi = joint_placements(q, *fk) if fk is not None else np.array(data.oMi)
         return np.array(data.J), oMi
 
-    @classmethod
-    def with_pairs(cls, robot: Robot, q: FloatArray, J_world: FloatArray, oMi: FloatArray, centres: FloatArray,
-                   radii: FloatArray, max_distance: float, self_max_distance: float
-                   ) -> tuple[KinematicState, ObstaclePairs, SelfPairs]:
-        """The state at ``q`` with its :meth:`obstacle_pairs_trusted` and :meth:`self_pairs`,
-        from :meth:`joints`' output, the geometry in one compiled call
+    @staticmethod
+    def step_pairs(robot: Robot, J_world: FloatArray, oMi: FloatArray, centres: FloatArray, radii: FloatArray,
+                   max_distance: float, self_max_distance: float) -> tuple[ObstaclePairs, SelfPairs]:
+        """:meth:`obstacle_pairs_trusted` and :meth:`self_pairs` at the configuration of
+        :meth:`joints`' output, all geometry in one compiled call
         (:func:`wbsafe.geometry.step_pair_arrays`): the safety filter's per-step path.
         Obstacle inputs as for :meth:`obstacle_pairs_trusted` (validated)."""
-        self = cls.__new__(cls)
-        self.robot = robot
-        self.q = q
-        self.J_world = J_world
-        self.a, self.b, obs, slf = step_pair_arrays(
+        obs, slf = step_pair_arrays(
             oMi, robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius, robot._cap_movable, centres, radii,
-            float(max_distance), robot.self_collision_pairs, robot._cap_reach, float(self_max_distance),
-            J_world, robot._cap_support,
+            max_distance, robot.self_collision_pairs, robot._cap_reach, self_max_distance, J_world,
+            robot._cap_support,
         )
         pairs, dist, p1, p2, n, grad = slf
-        return self, ObstaclePairs(*obs), SelfPairs(pair=pairs, distance=dist, p1=p1, p2=p2, normal=n, gradient=grad)
+        return ObstaclePairs(*obs), SelfPairs(pair=pairs, distance=dist, p1=p1, p2=p2, normal=n, gradient=grad)
 
     def ee_placement(self) -> pin.SE3:
         """World placement of the end-effector frame."""

@@ -22,6 +22,7 @@ the CBF condition ``h_dot + alpha h >= 0`` for ``h = ||p - xi||^2 - d_s^2`` writ
 from __future__ import annotations
 
 import abc
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -212,14 +213,19 @@ class ConstraintBatch:
             )
 
     @classmethod
-    def trusted(cls, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray) -> ConstraintBatch:
+    def trusted(cls, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
+                has_cone_part: bool | None = None) -> ConstraintBatch:
         """A batch from arrays whose shapes are right by construction (a compiled kernel's
-        output), without the checks: the per-step path."""
+        output), without the checks: the per-step path. ``has_cone_part``: the kernel's
+        own answer, if it has one (True is always exact: a zero cone part is a linear row
+        written as a cone)."""
         self = object.__new__(cls)
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "b", b)
         object.__setattr__(self, "c", c)
         object.__setattr__(self, "d", d)
+        if has_cone_part is not None:
+            self.__dict__["has_cone_part"] = bool(has_cone_part) and A.shape[0] > 0 and A.shape[1] > 0
         return self
 
     @classmethod
@@ -262,6 +268,11 @@ class ConstraintBatch:
     def m(self) -> int:
         """Rows of each cone part (0: all linear)."""
         return int(self.A.shape[1])
+
+    @functools.cached_property
+    def has_cone_part(self) -> bool:
+        """Whether some row has a nonzero cone part (else every row is linear)."""
+        return self.A.shape[0] > 0 and self.A.shape[1] > 0 and bool(self.b.any() or self.A.any())
 
     @property
     def nv(self) -> int:

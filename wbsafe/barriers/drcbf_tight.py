@@ -134,7 +134,7 @@ class DrcbfTightBarrier(Barrier):
         )
         if not any_cone:
             return self._linear_batch(c, d)
-        return ConstraintBatch.trusted(A, b, c, d)
+        return ConstraintBatch.trusted(A, b, c, d, has_cone_part=True)
 
     def _terms(self, geom: PairGeometry, st: PairStates) -> tuple[FloatArray, FloatArray, FloatArray]:
         C_xi, C_v, T = self._obstacle_terms(st.covs)  # once per obstacle
