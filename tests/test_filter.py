@@ -740,6 +740,32 @@ def test_solver_choice(ur3: Robot) -> None:
             SafetyFilter(ur3, "drcbf-tight", solver=linear_only).solve(q, u_nom, [ob])
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_compiled_first_try_equals_the_backend_it_stands_for(arms: dict[str, Robot], method: str) -> None:
+    """The default filter runs passthrough and solve in one compiled call (``_first_solve``);
+    naming the same backend explicitly takes the Python path (``backend.solve``). Same
+    statuses, solvers and commands, on random scenes (passthrough and solved) and on
+    infeasible ones (relaxed)."""
+    name = "cuts" if method in CONE_METHODS else "dual"
+    seen: dict[str, int] = {}
+    for robot_name in ROBOTS:
+        robot = arms[robot_name]
+        fast, slow = make_filter(robot, method), make_filter(robot, method, solver=name)
+        rng = np.random.default_rng(11)
+        cases = [random_scene(robot, rng, method) for _ in range(12)]
+        scenes = [(sc.q, sc.u_nom, sc.obstacles) for sc in cases]
+        scenes += [infeasible_scene(robot, kind) for kind in INFEASIBLE_KINDS]
+        scenes += [(sc.q, np.zeros(robot.nv), sc.obstacles) for sc in cases[:3]]  # braking nominal
+        for q, u_nom, obstacles in scenes:
+            a = fast.solve(q, u_nom, obstacles)
+            b = slow.solve(q, u_nom, obstacles)
+            assert (a.status, a.solver) == (b.status, b.solver)
+            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-10)
+            seen[f"{a.status}/{a.solver}"] = seen.get(f"{a.status}/{a.solver}", 0) + 1
+    assert seen.get(f"solved/{name}", 0) >= 4, seen  # the compiled solve ran, not only passthrough
+    assert any(k.startswith("relaxed") for k in seen), seen
+
+
 def test_unknown_solver_is_rejected_at_construction(ur3: Robot) -> None:
     with pytest.raises(ParameterError, match=r"unknown solver 'gurobi'"):
         SafetyFilter(ur3, solver="gurobi")
