@@ -53,7 +53,7 @@ from wbsafe.exceptions import ParameterError, ShapeError
 from wbsafe.geometry import ObstaclePairs, SelfPairs
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
-from wbsafe.solvers.base import _max_violation
+from wbsafe.solvers.base import max_violation_arrays
 from wbsafe.solvers.cutting_planes import SQP_CONVERGED, CuttingPlaneBackend, sqp_socp
 from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, solve_qp_dual
 
@@ -133,7 +133,7 @@ def _first_solve(
     for j in range(n):
         x[j] = min(max(u_nom[j], lb[j]), ub[j])
         unclipped = unclipped and x[j] == u_nom[j]
-    if (diagonal or unclipped) and _max_violation(lb, ub, G, h, A, b, c, d, x) <= 0.0:
+    if (diagonal or unclipped) and max_violation_arrays(lb, ub, G, h, A, b, c, d, x) <= 0.0:
         return _PASSED, x, 0
     if cones:
         outcome, x, it, status = sqp_socp(P, q, lb, ub, G, h, A, b, c, d, tol, step_tol, max_iter, smooth)
@@ -470,10 +470,10 @@ class SafetyFilter:
             raise ParameterError(f"solver must be a name, a SolverBackend or None; got {type(solver).__name__}")
         self._relaxed_solver = make_solver("clarabel")
         self._relax_barrier: Barrier | None = None
-        self._qp_relaxed_solver = make_solver("dual")
         #: the default cone backend; :func:`_first_solve` runs its algorithm with its settings
         self._cuts = CuttingPlaneBackend()
-        self._dual = make_solver("dual")  # the default linear backend
+        self._dual = make_solver("dual")  # the default linear backend, also the relaxed problems' first QP solver
+        self._qp_relaxed_solver = self._dual
         self._solver_cache: dict[str, SolverBackend] = {"cuts": self._cuts, "dual": self._dual}
         self._capsule_links = [c.link for c in robot.capsules]
         self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi = self._limit_indices()
@@ -514,7 +514,7 @@ class SafetyFilter:
             return self._cuts if has_cones else self._dual
         if isinstance(s, SolverBackend):
             return s
-        name = s if s is not None else ("cuts" if has_cones else "dual")
+        name = s
         if name not in self._solver_cache:
             self._solver_cache[name] = make_solver(name)
         backend = self._solver_cache[name]

@@ -49,8 +49,10 @@ def cone_values(
 
 
 @njit(cache=True)
-def _max_violation(lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray, A: FloatArray, b: FloatArray,
-                   c: FloatArray, d: FloatArray, x: FloatArray) -> float:
+def max_violation_arrays(lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray, A: FloatArray,
+                         b: FloatArray, c: FloatArray, d: FloatArray, x: FloatArray) -> float:
+    """:meth:`ConicProblem.max_violation` on the problem's arrays (cones with ``m > 0``, or
+    none) in one compiled pass; a non-finite result reads as 0."""
     worst = -np.inf
     for j in range(x.shape[0]):
         worst = max(worst, max(lb[j] - x[j], x[j] - ub[j]))
@@ -125,14 +127,14 @@ class ConicProblem:
         """Largest violation of any constraint (box, rows, cones); ``<= 0`` when feasible."""
         xc = np.ascontiguousarray(x, dtype=float)
         if self.A.shape[1] or not self.A.shape[0]:  # true cones or none: the data as it is
-            return float(_max_violation(self.lb, self.ub, self.G, self.h, self.A, self.b, self.c, self.d, xc))
+            return float(max_violation_arrays(self.lb, self.ub, self.G, self.h, self.A, self.b, self.c, self.d, xc))
         A = self.A if self.A.shape[1] else np.zeros((0, 1, self.n))
         c = self.c if self.A.shape[1] else np.zeros((0, self.n))
         lin_G = self.G if not (self.A.shape[0] and self.A.shape[1] == 0) else np.vstack([self.G, -self.c])
         lin_h = self.h if not (self.A.shape[0] and self.A.shape[1] == 0) else np.concatenate([self.h, self.d])
         b = self.b if self.A.shape[1] else np.zeros((0, 1))
         d = self.d if self.A.shape[1] else np.zeros(0)
-        return float(_max_violation(self.lb, self.ub, lin_G, lin_h, A, b, c, d, xc))
+        return float(max_violation_arrays(self.lb, self.ub, lin_G, lin_h, A, b, c, d, xc))
 
     def objective(self, x: FloatArray) -> float:
         """``1/2 x^T P x + q^T x``."""
