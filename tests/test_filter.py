@@ -766,6 +766,26 @@ def test_compiled_first_try_equals_the_backend_it_stands_for(arms: dict[str, Rob
     assert any(k.startswith("relaxed") for k in seen), seen
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_per_step_objects_have_every_field(ur3: Robot, method: str) -> None:
+    """The step builds its frozen dataclasses without ``__init__`` (``wbsafe._frozen.assemble``):
+    every declared field must be set, with and without obstacles, relaxed or not."""
+    import dataclasses
+
+    q = ur3.home
+    ee = ur3.frame_placement(q).translation
+    near = Obstacle(np.r_[ee + np.array([0.0, 0.0, -0.12]), 0.0, 0.0, 0.3], COV, 0.05)
+    filt = SafetyFilter(ur3, method)
+    for obstacles in ([], [near], [near] * 3):
+        res = filt.solve(q, np.ones(6), obstacles)
+        fp = res.problem
+        for obj in (res, fp, fp.problem, fp.pairs, fp.self_pairs, fp.obstacle_constraints):
+            missing = [f.name for f in dataclasses.fields(obj) if f.name not in vars(obj)]
+            assert not missing, (type(obj).__name__, missing)
+        assert fp.timings.keys() == {"kinematics", "geometry", "assembly"}
+        assert fp.means.shape == (len(obstacles), 6) and fp.covs.shape == (len(obstacles), 6, 6)
+
+
 def test_unknown_solver_is_rejected_at_construction(ur3: Robot) -> None:
     with pytest.raises(ParameterError, match=r"unknown solver 'gurobi'"):
         SafetyFilter(ur3, solver="gurobi")

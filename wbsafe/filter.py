@@ -46,6 +46,7 @@ import pinocchio as pin
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from wbsafe._frozen import assemble
 from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, DrRadiusBarrier, PairGeometry, make_barrier
 from wbsafe.barriers.base import check_param
 from wbsafe.estimation import Belief
@@ -606,11 +607,14 @@ class SafetyFilter:
             G, h = self_G, self_h
             cA, cb, cc, cd = cons.A, cons.b, cons.c, cons.d
         q_cost = -2.0 * un if self._weights is None else -2.0 * W @ un
-        problem = ConicProblem(P=2.0 * W, q=q_cost, lb=lb, ub=ub, G=G, h=h, A=cA, b=cb, c=cc, d=cd)
-        problem.__dict__["has_cones"] = cone_part  # known by construction (a cached property)
+        # the per-step objects are right by construction: built without their __init__
+        problem = assemble(ConicProblem, P=2.0 * W, q=q_cost, lb=lb, ub=ub, G=G, h=h, A=cA, b=cb, c=cc, d=cd,
+                           has_cones=cone_part)  # has_cones is a cached property, known here
         t3 = time.perf_counter()
-        fp = FilterProblem(qv, un, W, lb, ub, pairs, cons, sp, self_G, self_h, problem, self._capsule_links,
-                           {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}, means, covs)
+        fp = assemble(FilterProblem, q=qv, u_nom=un, W=W, lb=lb, ub=ub, pairs=pairs, obstacle_constraints=cons,
+                      self_pairs=sp, self_G=self_G, self_h=self_h, problem=problem, capsule_links=self._capsule_links,
+                      timings={"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}, means=means,
+                      covs=covs)
         return fp, nominal_valid
 
     # ----------------------------------------------------------------- solve
@@ -633,7 +637,8 @@ class SafetyFilter:
         timings = dict(fp.timings)
         timings["solve"] = t_end - t_solve
         timings["total"] = t_end - t_start
-        return FilterResult(
+        return assemble(
+            FilterResult,
             u=u,
             status=status,
             solver=solver,

@@ -21,6 +21,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from wbsafe._frozen import assemble
 from wbsafe.capsules import (
     Capsule,
     LinkGeometry,
@@ -669,8 +670,11 @@ class KinematicState:
             max_distance, robot.self_collision_pairs, robot._cap_reach, self_max_distance, J_world,
             robot._cap_support,
         )
-        pairs, dist, p1, p2, n, grad = slf
-        return ObstaclePairs(*obs), SelfPairs(pair=pairs, distance=dist, p1=p1, p2=p2, normal=n, gradient=grad)
+        kk, jj, dist, p, n, d_s, r_link, J = obs
+        pairs, s_dist, p1, p2, s_n, grad = slf
+        return (assemble(ObstaclePairs, capsule=kk, obstacle=jj, distance=dist, p=p, normal=n, d_s=d_s,
+                         radius_link=r_link, J=J),
+                assemble(SelfPairs, pair=pairs, distance=s_dist, p1=p1, p2=p2, normal=s_n, gradient=grad))
 
     def ee_placement(self) -> pin.SE3:
         """World placement of the end-effector frame."""

@@ -31,6 +31,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from wbsafe._frozen import assemble
 from wbsafe.barriers._kernels import pair_basics
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import NonFiniteError, ParameterError, ShapeError
@@ -101,12 +102,7 @@ class PairGeometry:
     def trusted(cls, p: FloatArray, J: FloatArray, d_s: FloatArray, obstacle: NDArray[np.intp]) -> PairGeometry:
         """Wrap arrays that wbsafe's own geometry made (float64, right shapes, finite),
         skipping validation: this runs every control step."""
-        self = object.__new__(cls)
-        object.__setattr__(self, "p", p)
-        object.__setattr__(self, "J", J)
-        object.__setattr__(self, "d_s", d_s)
-        object.__setattr__(self, "obstacle", obstacle)
-        return self
+        return assemble(cls, p=p, J=J, d_s=d_s, obstacle=obstacle)
 
     @classmethod
     def empty(cls, nv: int) -> PairGeometry:
@@ -219,11 +215,7 @@ class ConstraintBatch:
         output), without the checks: the per-step path. ``has_cone_part``: the kernel's
         own answer, if it has one (True is always exact: a zero cone part is a linear row
         written as a cone)."""
-        self = object.__new__(cls)
-        object.__setattr__(self, "A", A)
-        object.__setattr__(self, "b", b)
-        object.__setattr__(self, "c", c)
-        object.__setattr__(self, "d", d)
+        self = assemble(cls, A=A, b=b, c=c, d=d)
         if has_cone_part is not None:
             self.__dict__["has_cone_part"] = bool(has_cone_part) and A.shape[0] > 0 and A.shape[1] > 0
         return self
