@@ -574,7 +574,7 @@ class SafetyFilter:
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, Obstacle):
                 raise ParameterError(f"obstacles[{i}] must be a wbsafe.Obstacle, got {type(ob).__name__}")
-        J_world, oMi = KinematicState.joints(robot, qv)  # qv is checked already
+        J_world, oMi = KinematicState.joints(robot, qv, copy=False)  # qv is checked already; J used at once
         t1 = time.perf_counter()
         if obstacles:
             means = np.array([ob.mean for ob in obstacles])
@@ -584,8 +584,8 @@ class SafetyFilter:
             means, covs, radii = np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros(0)
         # every pair in one compiled call; obstacles are validated at construction
         self_reach = self.self_influence_distance if self.self_collision else -np.inf
-        pairs, sp = KinematicState.step_pairs(robot, J_world, oMi, np.ascontiguousarray(means[:, :3]), radii,
-                                              self.influence_distance, self_reach)
+        pairs, sp = KinematicState.step_pairs(robot, J_world, oMi, means, radii, self.influence_distance,
+                                              self_reach)  # the kernel reads the first 3 columns
         t2 = time.perf_counter()
         if len(pairs):
             geom = PairGeometry.trusted(pairs.p, pairs.J, pairs.d_s, pairs.obstacle)

@@ -127,7 +127,8 @@ def sphere_pairs(
     """Capsule–sphere pairs with surface distance below ``max_distance``.
 
     For capsule ``k`` (segment ``[a_k, b_k]``, radius ``radius_k``; skipped unless
-    ``use_k``) and sphere ``j``: ``p`` is the segment point closest to the centre,
+    ``use_k``) and sphere ``j`` (centre ``centres[j, :3]``; wider rows are allowed, e.g.
+    the (m, 6) belief means): ``p`` is the segment point closest to the centre,
     ``distance = ||c_j - p|| - radius_k - radii_j`` and ``n = (p - c_j)/||p - c_j||``
     (``(0, 0, 1)`` when the centre lies on the segment).
 

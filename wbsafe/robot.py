@@ -649,14 +649,18 @@ class KinematicState:
         self.a, self.b = capsule_endpoints(oMi, robot._cap_joint, robot._cap_ends_joint)
 
     @staticmethod
-    def joints(robot: Robot, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def joints(robot: Robot, q: FloatArray, copy: bool = True) -> tuple[FloatArray, FloatArray]:
         """World Jacobian ``J_world`` (6, nv) of all joints and the joint placements ``oMi``
-        (nj, 4, 4) at ``q`` (one Pinocchio call, then compiled forward kinematics)."""
+        (nj, 4, 4) at ``q`` (one Pinocchio call, then compiled forward kinematics).
+
+        ``copy=False`` returns ``J_world`` as a view of ``robot.data``, valid until the
+        robot's next kinematics call (the safety filter's step uses it at once).
+        """
         model, data = robot.model, robot.data
         pin.computeJointJacobians(model, data, q)
         fk = robot._fk_tables
         oMi = joint_placements(q, *fk) if fk is not None else np.array(data.oMi)
-        return np.array(data.J), oMi
+        return (np.array(data.J) if copy else data.J), oMi
 
     @staticmethod
     def step_pairs(robot: Robot, J_world: FloatArray, oMi: FloatArray, centres: FloatArray, radii: FloatArray,
@@ -664,7 +668,8 @@ class KinematicState:
         """:meth:`obstacle_pairs_trusted` and :meth:`self_pairs` at the configuration of
         :meth:`joints`' output, all geometry in one compiled call
         (:func:`wbsafe.geometry.step_pair_arrays`): the safety filter's per-step path.
-        Obstacle inputs as for :meth:`obstacle_pairs_trusted` (validated)."""
+        Obstacle inputs as for :meth:`obstacle_pairs_trusted` (validated), except that
+        ``centres`` may be wider than 3 columns (the filter passes the (m, 6) means)."""
         obs, slf = step_pair_arrays(
             oMi, robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius, robot._cap_movable, centres, radii,
             max_distance, robot.self_collision_pairs, robot._cap_reach, self_max_distance, J_world,
