@@ -10,12 +10,14 @@ toward the closest obstacle, so constraints are active in a good share of the st
 
 Reported per (robot, obstacles, method): median and p99 of the full ``solve`` and of its
 parts (kinematics, geometry, constraint assembly, solve), the share of steps with an
-active constraint, and the statuses. In the same run, on the same robot, configurations
-and true obstacle positions, mink's ``solve_ik`` with its ``CollisionAvoidanceLimit`` is
-timed, and the ratio ``mink median / filter median`` is printed.
+active constraint, and the statuses. On the same robot, path and true obstacle
+positions, mink's ``solve_ik`` with its ``CollisionAvoidanceLimit`` runs its own closed
+loop *interleaved* with each method's (one mink step after each filter step), and the
+ratio ``mink median / filter median`` of that run is printed.
 
-Machines are noisy: compare ratios measured in the same run, not absolute numbers
-across machines.
+Machines are noisy: a burst of load that hits the filter's loop but not mink's (or the
+reverse) would skew a ratio of two loops run one after the other; interleaved, both see
+the same noise. Compare ratios, not absolute numbers across machines.
 """
 
 from __future__ import annotations
@@ -109,11 +111,55 @@ def _stats(x: Sequence[float]) -> dict[str, float]:
     return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "mean_us": float(np.mean(a))}
 
 
-def time_filter(scene: BenchScene, method: str, warmup: int = 50) -> dict[str, Any]:
+class MinkPeer:
+    """mink's ``solve_ik`` with ``CollisionAvoidanceLimit`` in closed loop on a scene, one
+    timed step at a time, so that it can run interleaved with the filter (both then see the
+    same machine noise).
+
+    mink tracks the end-effector position of the reference path and avoids the true
+    spheres (it has no notion of uncertainty); its command is integrated like the filter's.
+    """
+
+    def __init__(self, scene: BenchScene, warmup: int = 50) -> None:
+        from wbsafe.nominal import MinkCollisionIK
+
+        robot = scene.robot
+        self.scene = scene
+        m = scene.true_centres.shape[1]
+        self.ik = MinkCollisionIK(robot, np.full(m, scene.radius), dt=scene.dt, gain=2.0)
+        T = len(scene.q_ref)
+        self.ee_ref = [robot.frame_placement(scene.q_ref[i]).translation for i in range(T)]
+        for i in range(min(warmup, T)):
+            self.ik.set_obstacles(scene.true_centres[i])
+            self.ik.set_target(self.ee_ref[i])
+            self.ik.command(scene.q_ref[i])
+        self.q = scene.q_ref[0].copy()
+
+    def reset(self) -> None:
+        """Back to the start of the scene."""
+        self.q = self.scene.q_ref[0].copy()
+
+    def step(self, i: int) -> float:
+        """Step ``i`` of the loop; returns its wall time [s]."""
+        import pinocchio as pin
+
+        t0 = time.perf_counter()
+        self.ik.set_obstacles(self.scene.true_centres[i])
+        self.ik.set_target(self.ee_ref[i])
+        u = self.ik.command(self.q)
+        elapsed = time.perf_counter() - t0
+        self.q = pin.integrate(self.scene.robot.model, self.q, u * self.scene.dt)
+        return elapsed
+
+
+def time_filter(scene: BenchScene, method: str, warmup: int = 50, peer: MinkPeer | None = None) -> dict[str, Any]:
     """Run ``SafetyFilter.solve`` in closed loop on ``scene`` and time every step.
 
     The nominal command tracks the reference (``qdot_ref + 2 (q_ref - q)``); the filtered
     command is integrated (``q += u dt``). ``warmup`` untimed steps run first (JIT, caches).
+    With ``peer``, mink's loop runs interleaved, one step after each filter step, from the
+    start of the scene; its step times are returned as ``mink`` and the ratio of medians as
+    ``mink_ratio``.
     """
     import pinocchio as pin
 
@@ -124,10 +170,13 @@ def time_filter(scene: BenchScene, method: str, warmup: int = 50) -> dict[str, A
         f.solve(scene.q_ref[i], scene.qdot_ref[i], scene.obstacles[i])
     parts: dict[str, list[float]] = {p: [] for p in PARTS}
     wall: list[float] = []
+    peer_wall: list[float] = []
     statuses: dict[str, int] = {}
     solvers: dict[str, int] = {}
     active = 0
     q = scene.q_ref[0].copy()
+    if peer is not None:
+        peer.reset()
     gc_was = gc.isenabled()
     gc.disable()  # a collection inside one step is noise, not the filter's cost
     try:
@@ -142,12 +191,14 @@ def time_filter(scene: BenchScene, method: str, warmup: int = 50) -> dict[str, A
             statuses[str(res.status)] = statuses.get(str(res.status), 0) + 1
             solvers[res.solver] = solvers.get(res.solver, 0) + 1
             active += bool(res.active.any())
+            if peer is not None:
+                peer_wall.append(peer.step(i))
             if i % 500 == 499:
                 gc.collect()
     finally:
         if gc_was:
             gc.enable()
-    return {
+    out: dict[str, Any] = {
         "method": method,
         "steps": T,
         "step": _stats(wall),
@@ -156,37 +207,17 @@ def time_filter(scene: BenchScene, method: str, warmup: int = 50) -> dict[str, A
         "statuses": statuses,
         "solvers": solvers,
     }
+    if peer is not None:
+        out["mink"] = _stats(peer_wall)
+        out["mink_ratio"] = out["mink"]["median_us"] / out["step"]["median_us"]
+    return out
 
 
 def time_mink_collision(scene: BenchScene, warmup: int = 50) -> dict[str, Any]:
-    """Time mink's ``solve_ik`` with ``CollisionAvoidanceLimit`` in closed loop on the same scene.
-
-    mink tracks the end-effector position of the reference path and avoids the true
-    spheres (it has no notion of uncertainty); its command is integrated like the filter's.
-    """
-    import pinocchio as pin
-
-    from wbsafe.nominal import MinkCollisionIK
-
-    robot = scene.robot
-    m = scene.true_centres.shape[1]
-    ik = MinkCollisionIK(robot, np.full(m, scene.radius), dt=scene.dt, gain=2.0)
-    T = len(scene.q_ref)
-    ee_ref = [robot.frame_placement(scene.q_ref[i]).translation for i in range(T)]
-    for i in range(min(warmup, T)):
-        ik.set_obstacles(scene.true_centres[i])
-        ik.set_target(ee_ref[i])
-        ik.command(scene.q_ref[i])
-    q = scene.q_ref[0].copy()
-    wall: list[float] = []
-    for i in range(T):
-        t0 = time.perf_counter()
-        ik.set_obstacles(scene.true_centres[i])
-        ik.set_target(ee_ref[i])
-        u = ik.command(q)
-        wall.append(time.perf_counter() - t0)
-        q = pin.integrate(robot.model, q, u * scene.dt)
-    return {"method": "mink solve_ik + CollisionAvoidanceLimit", "steps": T, "step": _stats(wall)}
+    """Time mink's collision IK alone in closed loop on the scene (see :class:`MinkPeer`)."""
+    peer = MinkPeer(scene, warmup)
+    wall = [peer.step(i) for i in range(len(scene.q_ref))]
+    return {"method": "mink solve_ik + CollisionAvoidanceLimit", "steps": len(wall), "step": _stats(wall)}
 
 
 def memory_check(robot: Robot, steps: int, method: str = "drcbf-tight", n_obstacles: int = 7) -> dict[str, Any]:
@@ -210,12 +241,19 @@ def memory_check(robot: Robot, steps: int, method: str = "drcbf-tight", n_obstac
 
 
 def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[str], steps: int,
-              mink: bool = True, progress: bool = True) -> dict[str, Any]:
-    """The whole benchmark; returns the JSON-able report."""
+              mink: bool = True, progress: bool = True, interleave: bool = True) -> dict[str, Any]:
+    """The whole benchmark; returns the JSON-able report.
+
+    ``interleave``: mink's loop runs step by step beside each method's (the default: both
+    see the same machine noise, and each runs with the caches the other left, as in a
+    control loop that does other work between steps); False times mink's loop once per
+    scene, alone, after the methods (each loop then runs with warm caches).
+    """
     out: dict[str, Any] = {
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "python": sys.version.split()[0]},
         "steps": steps,
+        "mink_timing": ("interleaved" if interleave else "separate") if mink else "none",
         "results": [],
     }
     for name in robots:
@@ -224,23 +262,27 @@ def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[st
             if progress:
                 print(f"[bench] {name}, {m} sphere(s): recording {steps} steps ...", flush=True)
             scene = record_scene(robot, m, steps)
+            peer = MinkPeer(scene) if mink and interleave else None
             rows = []
             for method in methods:
-                r = time_filter(scene, method)
+                r = time_filter(scene, method, peer=peer)
                 rows.append(r)
                 if progress:
-                    print(f"[bench]   {method:13s} median {r['step']['median_us']:7.1f} us  "
-                          f"p99 {r['step']['p99_us']:7.1f} us  active {r['active_share']:.0%}", flush=True)
-            entry: dict[str, Any] = {"robot": name, "obstacles": m, "methods": rows}
-            if mink:
-                mk = time_mink_collision(scene)
-                entry["mink"] = mk
+                    line = (f"[bench]   {method:13s} median {r['step']['median_us']:7.1f} us  "
+                            f"p99 {r['step']['p99_us']:7.1f} us  active {r['active_share']:.0%}")
+                    if peer is not None:
+                        line += (f"  | mink (interleaved) median {r['mink']['median_us']:7.1f} us  "
+                                 f"p99 {r['mink']['p99_us']:7.1f} us  ratio {r['mink_ratio']:.2f}")
+                    print(line, flush=True)
+            if mink and not interleave:
+                alone = time_mink_collision(scene)["step"]
                 for r in rows:
-                    r["mink_ratio"] = mk["step"]["median_us"] / r["step"]["median_us"]
+                    r["mink"] = alone
+                    r["mink_ratio"] = alone["median_us"] / r["step"]["median_us"]
                 if progress:
-                    print(f"[bench]   {'mink IK+coll':13s} median {mk['step']['median_us']:7.1f} us  "
-                          f"p99 {mk['step']['p99_us']:7.1f} us", flush=True)
-            out["results"].append(entry)
+                    print(f"[bench]   {'mink alone':13s} median {alone['median_us']:7.1f} us  "
+                          f"p99 {alone['p99_us']:7.1f} us", flush=True)
+            out["results"].append({"robot": name, "obstacles": m, "methods": rows})
     return out
 
 
@@ -252,8 +294,8 @@ def format_table(report: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for e in report["results"]:
-        mk = e.get("mink", {}).get("step", {}).get("median_us", float("nan"))
         for r in e["methods"]:
+            mk = r.get("mink", {}).get("median_us", float("nan"))
             lines.append(
                 f"| {e['robot']} | {e['obstacles']} | {r['method']} | {r['step']['median_us']:.0f} | "
                 f"{r['step']['p99_us']:.0f} | {r['kinematics']['median_us']:.0f} | {r['geometry']['median_us']:.0f} | "
@@ -271,7 +313,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if unknown:
         print(f"wbsafe bench: unknown method(s) {unknown}; expected some of {METHODS}", file=sys.stderr)
         return 2
-    report = run_bench(robots, counts, methods, args.steps, mink=not args.no_mink)
+    report = run_bench(robots, counts, methods, args.steps, mink=not args.no_mink,
+                       interleave=args.mink_timing == "interleaved")
     if args.memory:
         print(f"[bench] memory: {args.memory} steps of drcbf-tight on {robots[-1]} with 7 spheres ...", flush=True)
         report["memory"] = memory_check(Robot.load(robots[-1]), args.memory)
@@ -294,6 +337,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated methods (default: all)")
     p.add_argument("--steps", type=int, default=2000, help="timed steps per configuration (default: 2000)")
     p.add_argument("--no-mink", action="store_true", help="skip the mink comparison")
+    p.add_argument("--mink-timing", choices=["interleaved", "separate"], default="interleaved",
+                   help="mink's loop step by step beside each method's (default), or alone after them")
     p.add_argument("--memory", type=int, default=0, metavar="STEPS",
                    help="also run STEPS drcbf-tight steps and report RSS and step time at start and end")
     p.add_argument("--json", default=None, metavar="PATH", help="write the report as JSON")

@@ -1,0 +1,60 @@
+"""``wbsafe bench`` on a tiny configuration: report structure, interleaved mink peer, table."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from wbsafe.bench import PARTS, format_table, run_bench
+from wbsafe.cli import main
+
+
+@pytest.fixture(scope="module")
+def report() -> dict:
+    return run_bench(["ur3"], [2], ["nominal", "drcbf-tight"], steps=60, mink=True, progress=False)
+
+
+def test_report_has_every_part_and_an_interleaved_peer(report: dict) -> None:
+    (entry,) = report["results"]
+    assert (entry["robot"], entry["obstacles"]) == ("ur3", 2)
+    assert [r["method"] for r in entry["methods"]] == ["nominal", "drcbf-tight"]
+    for r in entry["methods"]:
+        assert r["steps"] == 60 and sum(r["statuses"].values()) == 60 and sum(r["solvers"].values()) == 60
+        for p in ("step", *PARTS):
+            st = r[p]
+            assert 0.0 < st["median_us"] <= st["p99_us"], (p, st)
+        # the parts are inside the step's wall time; the peer ran once per filter step
+        assert r["total"]["median_us"] <= r["step"]["p99_us"]
+        assert r["mink"]["median_us"] > 0.0
+        assert math.isclose(r["mink_ratio"], r["mink"]["median_us"] / r["step"]["median_us"])
+        assert 0.0 <= r["active_share"] <= 1.0
+
+
+def test_table_has_one_row_per_method_with_its_own_peer(report: dict) -> None:
+    lines = format_table(report).splitlines()
+    assert len(lines) == 2 + 2
+    for line, r in zip(lines[2:], report["results"][0]["methods"], strict=True):
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[:3] == ["ur3", "2", r["method"]]
+        assert float(cells[10]) == pytest.approx(r["mink"]["median_us"], abs=0.5)
+        assert float(cells[11]) == pytest.approx(r["mink_ratio"], abs=0.005)
+
+
+def test_cli_writes_json_and_rejects_unknown_methods(tmp_path, capsys) -> None:
+    out = tmp_path / "b.json"
+    rc = main(["bench", "--robots", "ur3", "--obstacles", "1", "--methods", "nominal", "--steps", "60", "--no-mink",
+               "--json", str(out)])
+    assert rc == 0
+    rep = json.loads(out.read_text())
+    assert rep["steps"] == 60 and "mink" not in rep["results"][0]["methods"][0]
+    rc = main(["bench", "--robots", "ur3", "--obstacles", "1", "--methods", "nominal,drcbf-tight", "--steps", "60",
+               "--mink-timing", "separate", "--json", str(out)])
+    rep = json.loads(out.read_text())
+    assert rc == 0 and rep["mink_timing"] == "separate"
+    a, b = rep["results"][0]["methods"]
+    assert a["mink"] == b["mink"]  # one mink loop per scene, timed alone
+    assert math.isclose(b["mink_ratio"], b["mink"]["median_us"] / b["step"]["median_us"])
+    assert main(["bench", "--methods", "nominal,magic"]) == 2
+    assert "unknown method(s) ['magic']" in capsys.readouterr().err
