@@ -295,7 +295,9 @@ def format_table(report: dict[str, Any]) -> str:
     ]
     for e in report["results"]:
         for r in e["methods"]:
-            mk = r.get("mink", {}).get("median_us", float("nan"))
+            # per-method peer (interleaved or separate); reports before that kept one per scene
+            peer = r.get("mink") or e.get("mink", {}).get("step", {})
+            mk = peer.get("median_us", float("nan"))
             lines.append(
                 f"| {e['robot']} | {e['obstacles']} | {r['method']} | {r['step']['median_us']:.0f} | "
                 f"{r['step']['p99_us']:.0f} | {r['kinematics']['median_us']:.0f} | {r['geometry']['median_us']:.0f} | "
