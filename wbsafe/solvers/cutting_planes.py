@@ -34,9 +34,9 @@ import time
 import numpy as np
 from numba import njit
 
-from wbsafe.solvers.base import ConicProblem, FloatArray, Solution, SolverBackend
+from wbsafe.solvers.base import ConicProblem, FloatArray, Solution, SolverBackend, cone_values
 from wbsafe.solvers.daqp_ import solve_qp_daqp
-from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, STATUS_NAMES, solve_qp_dual
+from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, STATUS_NAMES, cholesky_lower, solve_qp_dual
 
 #: outcome codes of :func:`sqp_socp`
 SQP_CONVERGED, _QP_INFEASIBLE, _ROUND_LIMIT, _QP_FAILED = 0, 1, 2, 3
@@ -107,7 +107,8 @@ def _linearise(
 @njit(cache=True)
 def _merit(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
            x: FloatArray, mu: float, smooth: float) -> float:
-    """``1/2 x^T P x + q^T x + mu sum_i max(0, f_i(x))`` (loops: a BLAS call costs more here)."""
+    """``1/2 x^T P x + q^T x + mu sum_i max(0, f_i(x))`` (the quadratic in loops: a BLAS
+    call costs more than the arithmetic here)."""
     n = x.shape[0]
     val = 0.0
     for i in range(n):
@@ -115,20 +116,10 @@ def _merit(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatA
         for j in range(n):
             acc += P[i, j] * x[j]
         val += x[i] * (0.5 * acc + q[i])
-    k, m, _ = A.shape
-    for i in range(k):
-        s = 0.0
-        for r in range(m):
-            y = b[i, r]
-            for j in range(n):
-                y += A[i, r, j] * x[j]
-            s += y * y
-        lin = d[i]
-        for j in range(n):
-            lin += c[i, j] * x[j]
-        f = np.sqrt(s + smooth * smooth) - lin
-        if f > 0.0:
-            val += mu * f
+    f = cone_values(A, b, c, d, x, smooth)
+    for i in range(f.shape[0]):
+        if f[i] > 0.0:
+            val += mu * f[i]
     return val
 
 
@@ -151,16 +142,13 @@ def _line_search(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: 
 
 @njit(cache=True)
 def _spd_solve(P: FloatArray, rhs: FloatArray) -> FloatArray:
-    """``P^{-1} rhs`` for a small symmetric positive definite ``P`` (Cholesky in loops;
-    LAPACK's call overhead dominates at these sizes)."""
+    """``P^{-1} rhs`` for a small symmetric positive definite ``P`` by
+    :func:`~wbsafe.solvers.dual_qp.cholesky_lower` (NaN when ``P`` is not positive
+    definite; the QP of the first round then reports it)."""
     n = rhs.shape[0]
-    L = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1):
-            s = P[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = np.sqrt(s) if i == j else s / L[j, j]
+    L, positive_definite = cholesky_lower(P)
+    if not positive_definite:
+        return np.full(n, np.nan)
     y = np.empty(n)
     for i in range(n):
         s = rhs[i]
@@ -341,9 +329,7 @@ class CuttingPlaneBackend(SolverBackend):
         blower = np.concatenate((lb, np.full(r0 + k, -1e30)))
         bupper = np.concatenate((ub, h_qp))
         sense = np.zeros(n + r0 + k, dtype=np.intc)
-        diag = np.diag(P)
-        x0 = -q / diag if not np.count_nonzero(P - np.diag(diag)) else np.linalg.solve(P, -q)
-        x = np.clip(x0, lb, ub)
+        x = np.clip(_spd_solve(P, -q), lb, ub)  # the start of sqp_socp
         lam = np.zeros(k)
         step_norm = np.inf
         for it in range(1, self.max_iter + 1):

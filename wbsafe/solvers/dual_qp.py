@@ -58,6 +58,26 @@ def _givens(a: float, b: float) -> tuple[float, float, float]:
 
 
 @njit(cache=True)
+def cholesky_lower(H: FloatArray) -> tuple[FloatArray, bool]:
+    """``L`` (n, n) lower triangular with ``H = L L^T``, and whether ``H`` was positive
+    definite (loops: LAPACK's call overhead dominates at these sizes)."""
+    n = H.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = H[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return L, False
+                L[i, i] = np.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    return L, True
+
+
+@njit(cache=True)
 def solve_qp_dual(
     H: FloatArray,
     f: FloatArray,
@@ -117,18 +137,9 @@ def solve_qp_dual(
     for j in range(nrow):
         scale[j] = 1e-12 * (1.0 + abs(bvec[j]))
     # Cholesky H = L L^T, then J = L^{-T} (upper triangular)
-    L = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1):
-            s = H[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                if not s > 0.0:
-                    return np.zeros(n), lam, NOT_POSITIVE_DEFINITE, 0
-                L[i, i] = np.sqrt(s)
-            else:
-                L[i, j] = s / L[j, j]
+    L, positive_definite = cholesky_lower(H)
+    if not positive_definite:
+        return np.zeros(n), lam, NOT_POSITIVE_DEFINITE, 0
     Linv = np.zeros((n, n))
     for i in range(n):
         Linv[i, i] = 1.0 / L[i, i]
