@@ -108,6 +108,22 @@ def _relaxed_linear_qp(
     return x, status, it
 
 
+@njit(cache=True)
+def _passthrough_point(
+    u_nom: FloatArray, diagonal: bool, lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray, A: FloatArray,
+    b: FloatArray, c: FloatArray, d: FloatArray,
+) -> tuple[FloatArray, bool]:
+    """``u_nom`` clipped to the box, and whether it is the answer: it satisfies every
+    constraint and clipping is the box optimum (a diagonal weight, or nothing clipped)."""
+    n = u_nom.shape[0]
+    x = np.empty(n)
+    unclipped = True
+    for j in range(n):
+        x[j] = min(max(u_nom[j], lb[j]), ub[j])
+        unclipped = unclipped and x[j] == u_nom[j]
+    return x, (diagonal or unclipped) and max_violation_arrays(lb, ub, G, h, A, b, c, d, x) <= 0.0
+
+
 #: outcomes of :func:`_first_solve`
 _PASSED, _SOLVED, _INFEASIBLE, _FAILED = 0, 1, 2, 3
 
@@ -122,20 +138,15 @@ def _first_solve(
     default backend's solve (``cuts``: :func:`~wbsafe.solvers.cutting_planes.sqp_socp` for
     cones, ``dual``: :func:`~wbsafe.solvers.dual_qp.solve_qp_dual` for linear rows).
 
-    Passthrough: ``u_nom`` clipped to the box is the answer when it satisfies every
-    constraint and clipping is the box optimum (a diagonal weight, or nothing clipped).
-    Returns ``(outcome, x, iterations)``: ``_PASSED`` or ``_SOLVED`` (``x`` within the
-    box), ``_INFEASIBLE`` (proved by an infeasible QP over implied cuts), ``_FAILED``
-    (numerical trouble or round limit: the caller retries with the backend).
+    Passthrough: :func:`_passthrough_point`. Returns ``(outcome, x, iterations)``:
+    ``_PASSED`` or ``_SOLVED`` (``x`` within the box), ``_INFEASIBLE`` (proved by an
+    infeasible QP over implied cuts), ``_FAILED`` (numerical trouble or round limit: the
+    caller retries with the backend).
     """
-    n = u_nom.shape[0]
-    x = np.empty(n)
-    unclipped = True
-    for j in range(n):
-        x[j] = min(max(u_nom[j], lb[j]), ub[j])
-        unclipped = unclipped and x[j] == u_nom[j]
-    if (diagonal or unclipped) and max_violation_arrays(lb, ub, G, h, A, b, c, d, x) <= 0.0:
+    x, passed = _passthrough_point(u_nom, diagonal, lb, ub, G, h, A, b, c, d)
+    if passed:
         return _PASSED, x, 0
+    n = u_nom.shape[0]
     if cones:
         outcome, x, it, status = sqp_socp(P, q, lb, ub, G, h, A, b, c, d, tol, step_tol, max_iter, smooth)
         if status == INFEASIBLE:
@@ -651,35 +662,27 @@ class SafetyFilter:
             blend=blend,
         )
 
-    def _passthrough(self, fp: FilterProblem) -> FloatArray | None:
-        """``u_nom`` clipped to the box, if it is optimal and feasible (cheap common case)."""
-        un = fp.u_nom
-        x = np.minimum(np.maximum(un, fp.lb), fp.ub)
-        if isinstance(self._weights, str) and not (x == un).all():
-            return None  # clipping is the box optimum only for a diagonal weight
-        if fp.problem.max_violation(x) <= 0.0:
-            return x
-        return None
-
     def _solve_problem(self, fp: FilterProblem) -> tuple[FloatArray, FilterStatus, str, int, FloatArray, float]:
         prob = fp.problem
         n_slack = len(fp.pairs) + len(fp.self_h)
         zero_slack = np.zeros(n_slack)
         backend = self._solver(prob.has_cones)
+        diagonal = not isinstance(self._weights, str)
         outcome = _FAILED
         if self._solver_override is None:  # the default backends: passthrough and solve in one compiled call
             cuts = self._cuts
-            outcome, x, iters = _first_solve(fp.u_nom, not isinstance(self._weights, str), prob.P, prob.q, prob.lb,
-                                             prob.ub, prob.G, prob.h, prob.A, prob.b, prob.c, prob.d, prob.has_cones,
-                                             cuts.tol, cuts.step_tol, cuts.max_iter, cuts.smooth)
+            outcome, x, iters = _first_solve(fp.u_nom, diagonal, prob.P, prob.q, prob.lb, prob.ub, prob.G, prob.h,
+                                             prob.A, prob.b, prob.c, prob.d, prob.has_cones, cuts.tol, cuts.step_tol,
+                                             cuts.max_iter, cuts.smooth)
             if outcome == _PASSED:
                 return x, FilterStatus.SOLVED, "passthrough", 0, zero_slack, 1.0
             if outcome == _SOLVED:
                 return x, FilterStatus.SOLVED, backend.name, iters, zero_slack, 1.0
         else:
-            x_pass = self._passthrough(fp)
-            if x_pass is not None:
-                return x_pass, FilterStatus.SOLVED, "passthrough", 0, zero_slack, 1.0
+            x, passed = _passthrough_point(fp.u_nom, diagonal, prob.lb, prob.ub, prob.G, prob.h, prob.A, prob.b,
+                                           prob.c, prob.d)
+            if passed:
+                return x, FilterStatus.SOLVED, "passthrough", 0, zero_slack, 1.0
         if outcome != _INFEASIBLE:  # an override, or numerical trouble: the backend with its own fallbacks
             sol = backend.solve(prob)
             if sol.found and np.all(np.isfinite(sol.x)):
