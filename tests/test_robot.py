@@ -23,7 +23,7 @@ from wbsafe.exceptions import (
     WbsafeError,
 )
 from wbsafe.geometry import joint_placements
-from wbsafe.robot import Robot
+from wbsafe.robot import KinematicState, Robot
 
 
 # ----------------------------------------------------------------- independent URDF FK
@@ -391,3 +391,22 @@ def test_cli_inspect_runs():
     bad = subprocess.run([sys.executable, "-m", "wbsafe.cli", "inspect", "marvin"], capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode == 2 and "unknown robot 'marvin'" in bad.stderr
+
+
+def test_step_pairs_equal_the_separate_pair_calls(robot, rng):
+    """The filter's fused geometry call gives the pairs of ``obstacle_pairs`` (movable capsules)
+    and ``self_pairs``, field by field, with centres read from wider (m, 6) rows."""
+    for _ in range(5):
+        q = robot.random_configuration(rng)
+        st = robot.kinematics(q)
+        means = np.hstack([rng.uniform(-0.6, 0.6, size=(6, 3)) + np.array([0.0, 0.0, 0.4]), rng.normal(size=(6, 3))])
+        radii = rng.uniform(0.02, 0.1, size=6)
+        J_world, oMi = KinematicState.joints(robot, st.q, copy=False)
+        pairs, sp = KinematicState.step_pairs(robot, J_world, oMi, np.ascontiguousarray(means), radii, 0.3, 0.1)
+        ref = st.obstacle_pairs(means[:, :3], radii, max_distance=0.3, include_fixed=False)
+        ref_self = st.self_pairs(max_distance=0.1)
+        assert len(pairs) == len(ref) and len(ref) > 0
+        for f in ("capsule", "obstacle", "distance", "p", "normal", "d_s", "radius_link", "J"):
+            np.testing.assert_array_equal(getattr(pairs, f), getattr(ref, f), err_msg=f)
+        for f in ("pair", "distance", "p1", "p2", "normal", "gradient"):
+            np.testing.assert_array_equal(getattr(sp, f), getattr(ref_self, f), err_msg=f)

@@ -665,11 +665,11 @@ class KinematicState:
     @staticmethod
     def step_pairs(robot: Robot, J_world: FloatArray, oMi: FloatArray, centres: FloatArray, radii: FloatArray,
                    max_distance: float, self_max_distance: float) -> tuple[ObstaclePairs, SelfPairs]:
-        """:meth:`obstacle_pairs_trusted` and :meth:`self_pairs` at the configuration of
-        :meth:`joints`' output, all geometry in one compiled call
+        """:meth:`obstacle_pairs` of the movable capsules and :meth:`self_pairs` at the
+        configuration of :meth:`joints`' output, all geometry in one compiled call
         (:func:`wbsafe.geometry.step_pair_arrays`): the safety filter's per-step path.
-        Obstacle inputs as for :meth:`obstacle_pairs_trusted` (validated), except that
-        ``centres`` may be wider than 3 columns (the filter passes the (m, 6) means)."""
+        Inputs are not checked: C-contiguous float64 ``centres`` (m, >= 3; the filter
+        passes the (m, 6) belief means) and ``radii`` (m,), finite."""
         obs, slf = step_pair_arrays(
             oMi, robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius, robot._cap_movable, centres, radii,
             max_distance, robot.self_collision_pairs, robot._cap_reach, self_max_distance, J_world,
@@ -719,17 +719,6 @@ class KinematicState:
             *obstacle_pair_arrays(
                 self.a, self.b, robot.capsule_radius, use, C, Rr, float(max_distance), self.J_world,
                 robot._cap_support,
-            )
-        )
-
-    def obstacle_pairs_trusted(self, centres: FloatArray, radii: FloatArray, max_distance: float) -> ObstaclePairs:
-        """:meth:`obstacle_pairs` of movable capsules for inputs already validated (C-contiguous
-        float64 (m, 3) centres and (m,) radii, finite): the safety filter's per-step path."""
-        robot = self.robot
-        return ObstaclePairs(
-            *obstacle_pair_arrays(
-                self.a, self.b, robot.capsule_radius, robot._cap_movable, centres, radii, float(max_distance),
-                self.J_world, robot._cap_support,
             )
         )
 
