@@ -38,6 +38,7 @@ from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
+from wbsafe._frozen import assemble
 from wbsafe.ambiguity import validate_covariance
 from wbsafe.exceptions import NonFiniteError, NotInitialisedError, ParameterError, ShapeError
 
@@ -89,12 +90,9 @@ class Belief:
         symmetrised), and validating it would cost an eigendecomposition per obstacle
         per control step. ``mean`` and ``cov`` must be fresh arrays owned by the caller.
         """
-        self = object.__new__(cls)
         mean.setflags(write=False)
         cov.setflags(write=False)
-        object.__setattr__(self, "mean", mean)
-        object.__setattr__(self, "cov", cov)
-        return self
+        return assemble(cls, mean=mean, cov=cov)
 
     @property
     def position(self) -> NDArray[np.float64]:

@@ -230,12 +230,7 @@ class Obstacle:
         r = float(radius)
         if not (math.isfinite(r) and r > 0):
             raise ParameterError(f"Obstacle radius must be a positive length [m]; got {radius!r}")
-        self = object.__new__(cls)
-        object.__setattr__(self, "mean", belief.mean)
-        object.__setattr__(self, "cov", belief.cov)
-        object.__setattr__(self, "radius", r)
-        object.__setattr__(self, "_belief", belief)
-        return self
+        return assemble(cls, mean=belief.mean, cov=belief.cov, radius=r, _belief=belief)
 
     @classmethod
     def known(cls, position: ArrayLike, radius: float, velocity: ArrayLike | None = None) -> Obstacle:
