@@ -786,6 +786,47 @@ def test_per_step_objects_have_every_field(ur3: Robot, method: str) -> None:
         assert fp.means.shape == (len(obstacles), 6) and fp.covs.shape == (len(obstacles), 6, 6)
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_result_problem_built_on_access_equals_build(ur3: Robot, method: str) -> None:
+    """A step settled by its first try builds ``res.problem`` only when asked; it must equal
+    ``build()`` of the same inputs in every array, and a relaxed step's problem (built
+    eagerly, the policy needs it) too."""
+    import dataclasses
+
+    q = ur3.home
+    ee = ur3.frame_placement(q).translation
+    near = Obstacle(np.r_[ee + np.array([0.0, 0.0, -0.12]), 0.0, 0.0, 0.3], COV, 0.05)
+    inside = Obstacle(np.r_[ee, 0.0, 0.0, 0.0], COV, 0.05)  # infeasible: relaxed or fallback
+    filt = SafetyFilter(ur3, method)
+    seen = set()
+    for obstacles, u_nom in (([], np.ones(6)), ([near], np.zeros(6)), ([near] * 3, np.ones(6)), ([inside], np.ones(6))):
+        res = filt.solve(q, u_nom, obstacles)
+        lazy = "problem" not in vars(res)
+        seen.add((lazy, str(res.status)))
+        fp, ref = res.problem, filt.build(q, u_nom, obstacles)
+        assert res.pairs is fp.pairs
+        for a, b in ((fp, ref), (fp.problem, ref.problem), (fp.pairs, ref.pairs), (fp.self_pairs, ref.self_pairs),
+                     (fp.obstacle_constraints, ref.obstacle_constraints)):
+            for f in dataclasses.fields(a):
+                va, vb = getattr(a, f.name), getattr(b, f.name)
+                if isinstance(va, np.ndarray):
+                    np.testing.assert_array_equal(va, vb, err_msg=f"{type(a).__name__}.{f.name}")
+                elif f.name not in ("timings", "pairs", "self_pairs", "obstacle_constraints", "problem"):
+                    assert va == vb, (type(a).__name__, f.name)  # compared field by field in their own pass
+        assert fp.problem.has_cones == ref.problem.has_cones
+        assert fp.obstacle_constraints.has_cone_part == ref.obstacle_constraints.has_cone_part
+        if res.status == "solved":  # the problem built afterwards is the one the step solved
+            if res.solver == "passthrough":
+                np.testing.assert_array_equal(res.u, u_nom)
+                assert fp.problem.max_violation(res.u) <= 1e-9
+            else:
+                sol = make_solver("clarabel").solve(fp.problem)
+                assert sol.found
+                np.testing.assert_allclose(res.u, sol.x, rtol=0, atol=1e-5)
+    assert (True, "solved") in seen and (False, "solved") not in seen  # a settled step defers the build
+    assert any(not lazy and status != "solved" for lazy, status in seen), seen
+
+
 def test_unknown_solver_is_rejected_at_construction(ur3: Robot) -> None:
     with pytest.raises(ParameterError, match=r"unknown solver 'gurobi'"):
         SafetyFilter(ur3, solver="gurobi")

@@ -39,7 +39,7 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -48,10 +48,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from wbsafe._frozen import assemble
 from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, DrRadiusBarrier, PairGeometry, make_barrier
-from wbsafe.barriers.base import check_param
+from wbsafe.barriers.base import RowArrays, check_param
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import ParameterError, ShapeError
-from wbsafe.geometry import ObstaclePairs, SelfPairs
+from wbsafe.geometry import ObstaclePairs, SelfPairs, pairs_from_fields
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
 from wbsafe.solvers.base import max_violation_arrays
@@ -249,6 +249,49 @@ class Obstacle:
         return self.mean[:3]
 
 
+class _StepArrays(NamedTuple):
+    """One step's kernel outputs before any per-step object is built (the hot path's
+    data; :func:`_filter_problem` makes the :class:`FilterProblem` of them)."""
+
+    q: FloatArray
+    u_nom: FloatArray
+    nominal_valid: bool
+    W: FloatArray
+    lb: FloatArray
+    ub: FloatArray
+    means: FloatArray
+    covs: FloatArray
+    pair_fields: tuple[Any, ...]  # the fields of ObstaclePairs, in order
+    self_fields: tuple[Any, ...]  # the fields of SelfPairs, in order
+    rows: RowArrays  # the obstacle pairs' constraint rows
+    self_G: FloatArray
+    self_h: FloatArray
+    P: FloatArray
+    q_cost: FloatArray
+    G: FloatArray  # linear block of the problem: self rows, and obstacle rows without a cone part
+    h: FloatArray
+    cone_rows: tuple[FloatArray, FloatArray, FloatArray, FloatArray]  # (A, b, c, d) of the cone block
+    capsule_links: list[str]
+    times: tuple[float, float, float, float]  # perf_counter at start, after kinematics, geometry, assembly
+
+
+def _filter_problem(st: _StepArrays) -> FilterProblem:
+    """The :class:`FilterProblem` of a step's arrays; its objects are built without
+    ``__init__`` (right by construction)."""
+    pairs, sp = pairs_from_fields(st.pair_fields, st.self_fields)
+    A, b, c, d, cone_part = st.rows
+    cA, cb, cc, cd = st.cone_rows
+    problem = assemble(ConicProblem, P=st.P, q=st.q_cost, lb=st.lb, ub=st.ub, G=st.G, h=st.h, A=cA, b=cb, c=cc,
+                       d=cd, has_cones=cone_part)  # has_cones is a cached property, known here
+    t0, t1, t2, t3 = st.times
+    return assemble(FilterProblem, q=st.q, u_nom=st.u_nom, W=st.W, lb=st.lb, ub=st.ub, pairs=pairs,
+                    obstacle_constraints=ConstraintBatch.trusted(A, b, c, d, has_cone_part=cone_part),
+                    self_pairs=sp, self_G=st.self_G, self_h=st.self_h, problem=problem,
+                    capsule_links=st.capsule_links,
+                    timings={"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}, means=st.means,
+                    covs=st.covs)
+
+
 @dataclass(frozen=True, eq=False)
 class FilterProblem:
     """The assembled problem of one step, before solving (for inspection and tests).
@@ -308,34 +351,48 @@ class FilterResult:
         u: (nv,) safe joint velocities [rad/s], always finite and inside the box bounds.
         status: :class:`FilterStatus`.
         solver: backend that produced ``u`` ("passthrough" when ``u_nom`` was feasible).
-        pairs: the link–obstacle pairs considered (within the influence distance).
         slack: (P + s,) slacks of the relaxed problem (zeros unless it ran),
             obstacle pairs first, then self-collision pairs.
         nominal_valid: False when ``u_nom`` was non-finite and replaced by zeros.
         iterations: solver iterations (cutting planes: outer rounds).
         timings: seconds spent in ``kinematics``, ``geometry``, ``assembly``, ``solve``,
             and ``total``.
-        problem: the assembled :class:`FilterProblem`.
         blend: the share ``s`` of the method's own robustness that ``u`` satisfies: 1 when
             ``solved``; in [0, 1) when a cone method was infeasible and ``blend_steps > 0``
             found a feasible blend of its constraints with the ``dr-radius`` rows (see
             :class:`SafetyFilter`); NaN when the slack problem or the brake ran.
 
-    The per-pair diagnostics (:attr:`pair_margin`, :attr:`active`, :attr:`violated`,
-    :attr:`self_margin`) are computed from ``problem`` and ``u`` on first access, so a
-    control loop that reads only ``u`` and ``status`` does not pay for them.
+        step_arrays: the step's kernel outputs, from which :attr:`problem` is built.
+
+    :attr:`problem` (the assembled :class:`FilterProblem`), :attr:`pairs` (the
+    link–obstacle pairs considered, within the influence distance) and the per-pair
+    diagnostics (:attr:`pair_margin`, :attr:`active`, :attr:`violated`,
+    :attr:`self_margin`) are built on first access, so a control loop that reads only
+    ``u`` and ``status`` does not pay for them.
     """
 
     u: FloatArray
     status: FilterStatus
     solver: str
-    pairs: ObstaclePairs
     slack: FloatArray
     nominal_valid: bool
     iterations: int
     timings: dict[str, float]
-    problem: FilterProblem
     blend: float = 1.0
+    step_arrays: _StepArrays | None = field(default=None, repr=False)
+
+    @functools.cached_property
+    def problem(self) -> FilterProblem:
+        """The assembled :class:`FilterProblem` (built from ``step_arrays`` on first access
+        when the first try settled the step)."""
+        if self.step_arrays is None:
+            raise ParameterError("this FilterResult has neither a problem nor the step's arrays to build it")
+        return _filter_problem(self.step_arrays)
+
+    @property
+    def pairs(self) -> ObstaclePairs:
+        """The link–obstacle pairs considered (within the influence distance)."""
+        return self.problem.pairs
 
     @functools.cached_property
     def pair_margin(self) -> FloatArray:
@@ -467,6 +524,12 @@ class SafetyFilter:
         self._weights = self._check_weights(weights)
         self._identity = np.eye(robot.nv)
         self._identity.flags.writeable = False  # shared by every step's FilterProblem
+        self._two_identity = 2.0 * self._identity  # the cost's P = 2 W with W = I
+        self._two_identity.flags.writeable = False
+        no_rows = ConstraintBatch.empty(robot.nv)
+        for arr in (no_rows.A, no_rows.b, no_rows.c, no_rows.d):
+            arr.flags.writeable = False  # shared by every step without obstacle pairs
+        self._no_rows: RowArrays = (no_rows.A, no_rows.b, no_rows.c, no_rows.d, False)
         self._solver_override = solver
         if isinstance(solver, str):
             backend = make_solver(solver)  # an unknown name fails here, not at the first step
@@ -565,9 +628,11 @@ class SafetyFilter:
 
     def build(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> FilterProblem:
         """Assemble the problem of one step without solving it."""
-        return self._build(q, u_nom, obstacles)[0]
+        return _filter_problem(self._step_arrays(q, u_nom, obstacles))
 
-    def _build(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> tuple[FilterProblem, bool]:
+    def _step_arrays(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> _StepArrays:
+        """Kinematics, geometry and constraint rows of one step as bare arrays (the
+        kernels' outputs); :func:`_filter_problem` wraps them in the per-step objects."""
         t0 = time.perf_counter()
         robot = self.robot
         qv = robot.check_q(q)
@@ -590,38 +655,33 @@ class SafetyFilter:
             means, covs, radii = np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros(0)
         # every pair in one compiled call; obstacles are validated at construction
         self_reach = self.self_influence_distance if self.self_collision else -np.inf
-        pairs, sp = KinematicState.step_pairs(robot, J_world, oMi, means, radii, self.influence_distance,
-                                              self_reach)  # the kernel reads the first 3 columns
+        obs, slf = KinematicState.step_pair_fields(robot, J_world, oMi, means, radii, self.influence_distance,
+                                                   self_reach)  # the kernel reads the first 3 columns
         t2 = time.perf_counter()
-        if len(pairs):
-            geom = PairGeometry.trusted(pairs.p, pairs.J, pairs.d_s, pairs.obstacle)
-            cons = self.barrier.constraints_from_arrays(geom, means, covs)
+        if len(obs[0]):  # obs: capsule, obstacle, distance, p, normal, d_s, radius_link, J
+            rows = self.barrier.row_arrays(obs[3], obs[7], obs[1], obs[5], means, covs)
         else:
-            cons = ConstraintBatch.empty(robot.nv)
+            rows = self._no_rows
         # self-collision: d_dot = grad . u >= -alpha_s (d - margin)  <=>  -grad . u <= alpha_s (d - margin)
-        self_G = -sp.gradient
-        self_h = self.self_alpha * (sp.distance - self.self_margin)
+        self_G = -slf[5]
+        self_h = self.self_alpha * (slf[1] - self.self_margin)
         lb, ub = self._bounds(qv)
-        W = self._identity if self._weights is None else self._weight_matrix(qv)
+        if self._weights is None:
+            W, P, q_cost = self._identity, self._two_identity, -2.0 * un
+        else:
+            W = self._weight_matrix(qv)
+            P, q_cost = 2.0 * W, -2.0 * W @ un
         # a linear method's rows join the linear block; a cone method's rows stay cones
         # (a row whose cone part is zero is still exact as a cone)
-        cone_part = cons.has_cone_part
+        A, b, c, d, cone_part = rows
         if not cone_part:  # e.g. a DR method with zero covariance
-            G, h = np.vstack((self_G, -cons.c)), np.concatenate((self_h, cons.d))
-            cA, cb, cc, cd = cons.A[:0], cons.b[:0], cons.c[:0], cons.d[:0]
+            G, h = np.vstack((self_G, -c)), np.concatenate((self_h, d))
+            cones = (A[:0], b[:0], c[:0], d[:0])
         else:
-            G, h = self_G, self_h
-            cA, cb, cc, cd = cons.A, cons.b, cons.c, cons.d
-        q_cost = -2.0 * un if self._weights is None else -2.0 * W @ un
-        # the per-step objects are right by construction: built without their __init__
-        problem = assemble(ConicProblem, P=2.0 * W, q=q_cost, lb=lb, ub=ub, G=G, h=h, A=cA, b=cb, c=cc, d=cd,
-                           has_cones=cone_part)  # has_cones is a cached property, known here
+            G, h, cones = self_G, self_h, (A, b, c, d)
         t3 = time.perf_counter()
-        fp = assemble(FilterProblem, q=qv, u_nom=un, W=W, lb=lb, ub=ub, pairs=pairs, obstacle_constraints=cons,
-                      self_pairs=sp, self_G=self_G, self_h=self_h, problem=problem, capsule_links=self._capsule_links,
-                      timings={"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}, means=means,
-                      covs=covs)
-        return fp, nominal_valid
+        return _StepArrays(qv, un, nominal_valid, W, lb, ub, means, covs, obs, slf, rows, self_G, self_h, P, q_cost,
+                           G, h, cones, self._capsule_links, (t0, t1, t2, t3))
 
     # ----------------------------------------------------------------- solve
     def solve(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> FilterResult:
@@ -636,48 +696,53 @@ class SafetyFilter:
             :class:`FilterResult` (always a finite ``u`` within the box bounds).
         """
         t_start = time.perf_counter()
-        fp, nominal_valid = self._build(q, u_nom, obstacles)
+        st = self._step_arrays(q, u_nom, obstacles)
         t_solve = time.perf_counter()
-        u, status, solver, iters, slack, blend = self._solve_problem(fp)
+        u, status, solver, iters, slack, blend, fp = self._solve_step(st)
         t_end = time.perf_counter()
-        timings = dict(fp.timings)
-        timings["solve"] = t_end - t_solve
-        timings["total"] = t_end - t_start
-        return assemble(
-            FilterResult,
-            u=u,
-            status=status,
-            solver=solver,
-            pairs=fp.pairs,
-            slack=slack,
-            nominal_valid=nominal_valid,
-            iterations=iters,
-            timings=timings,
-            problem=fp,
-            blend=blend,
-        )
+        t0, t1, t2, t3 = st.times
+        timings = {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2, "solve": t_end - t_solve,
+                   "total": t_end - t_start}
+        if fp is None:  # the problem's objects are built when first asked for (FilterResult.problem)
+            return assemble(FilterResult, u=u, status=status, solver=solver, slack=slack,
+                            nominal_valid=st.nominal_valid, iterations=iters, timings=timings, blend=blend,
+                            step_arrays=st)
+        return assemble(FilterResult, u=u, status=status, solver=solver, slack=slack, nominal_valid=st.nominal_valid,
+                        iterations=iters, timings=timings, blend=blend, step_arrays=st, problem=fp)
 
-    def _solve_problem(self, fp: FilterProblem) -> tuple[FloatArray, FilterStatus, str, int, FloatArray, float]:
-        prob = fp.problem
-        n_slack = len(fp.pairs) + len(fp.self_h)
-        zero_slack = np.zeros(n_slack)
-        backend = self._solver(prob.has_cones)
+    def _solve_step(self, st: _StepArrays) -> tuple[FloatArray, FilterStatus, str, int, FloatArray, float,
+                                                    FilterProblem | None]:
+        """The first try on the step's arrays; the per-step objects are built only when it
+        does not settle the step (the returned problem; None when it did)."""
+        n_slack = len(st.pair_fields[0]) + len(st.self_h)
+        cones = st.cone_rows
+        has_cones = st.rows[4]
+        backend = self._solver(has_cones)
         diagonal = not isinstance(self._weights, str)
         outcome = _FAILED
         if self._solver_override is None:  # the default backends: passthrough and solve in one compiled call
             cuts = self._cuts
-            outcome, x, iters = _first_solve(fp.u_nom, diagonal, prob.P, prob.q, prob.lb, prob.ub, prob.G, prob.h,
-                                             prob.A, prob.b, prob.c, prob.d, prob.has_cones, cuts.tol, cuts.step_tol,
-                                             cuts.max_iter, cuts.smooth)
+            outcome, x, iters = _first_solve(st.u_nom, diagonal, st.P, st.q_cost, st.lb, st.ub, st.G, st.h,
+                                             cones[0], cones[1], cones[2], cones[3], has_cones, cuts.tol,
+                                             cuts.step_tol, cuts.max_iter, cuts.smooth)
             if outcome == _PASSED:
-                return x, FilterStatus.SOLVED, "passthrough", 0, zero_slack, 1.0
+                return x, FilterStatus.SOLVED, "passthrough", 0, np.zeros(n_slack), 1.0, None
             if outcome == _SOLVED:
-                return x, FilterStatus.SOLVED, backend.name, iters, zero_slack, 1.0
+                return x, FilterStatus.SOLVED, backend.name, iters, np.zeros(n_slack), 1.0, None
         else:
-            x, passed = _passthrough_point(fp.u_nom, diagonal, prob.lb, prob.ub, prob.G, prob.h, prob.A, prob.b,
-                                           prob.c, prob.d)
+            x, passed = _passthrough_point(st.u_nom, diagonal, st.lb, st.ub, st.G, st.h, cones[0], cones[1],
+                                           cones[2], cones[3])
             if passed:
-                return x, FilterStatus.SOLVED, "passthrough", 0, zero_slack, 1.0
+                return x, FilterStatus.SOLVED, "passthrough", 0, np.zeros(n_slack), 1.0, None
+        fp = _filter_problem(st)
+        u, status, solver, iters, slack, blend = self._solve_problem(fp, backend, outcome)
+        return u, status, solver, iters, slack, blend, fp
+
+    def _solve_problem(self, fp: FilterProblem, backend: SolverBackend, outcome: int
+                       ) -> tuple[FloatArray, FilterStatus, str, int, FloatArray, float]:
+        """The rest of the policy after a first try with ``outcome`` (module docstring)."""
+        prob = fp.problem
+        zero_slack = np.zeros(len(fp.pairs) + len(fp.self_h))
         if outcome != _INFEASIBLE:  # an override, or numerical trouble: the backend with its own fallbacks
             sol = backend.solve(prob)
             if sol.found and np.all(np.isfinite(sol.x)):

@@ -14,10 +14,13 @@ velocity of a point held fixed on the link (3 x nv, world-aligned).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
+
+from wbsafe._frozen import assemble
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -393,6 +396,18 @@ class SelfPairs:
     def select(self, mask: NDArray[np.bool_] | IntArray) -> SelfPairs:
         """A subset of the pairs (boolean mask or index array)."""
         return SelfPairs(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
+
+
+def pairs_from_fields(obstacle_fields: tuple[Any, ...], self_fields: tuple[Any, ...]
+                      ) -> tuple[ObstaclePairs, SelfPairs]:
+    """:class:`ObstaclePairs` and :class:`SelfPairs` of :func:`step_pair_arrays`' output
+    (their fields in declaration order), built without ``__init__``: the arrays are right
+    by construction."""
+    kk, jj, dist, p, n, d_s, r_link, J = obstacle_fields
+    pairs, s_dist, p1, p2, s_n, grad = self_fields
+    return (assemble(ObstaclePairs, capsule=kk, obstacle=jj, distance=dist, p=p, normal=n, d_s=d_s,
+                     radius_link=r_link, J=J),
+            assemble(SelfPairs, pair=pairs, distance=s_dist, p1=p1, p2=p2, normal=s_n, gradient=grad))
 
 
 @njit(cache=True)

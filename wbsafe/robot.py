@@ -21,7 +21,6 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from wbsafe._frozen import assemble
 from wbsafe.capsules import (
     Capsule,
     LinkGeometry,
@@ -42,6 +41,7 @@ from wbsafe.geometry import (
     capsule_endpoints,
     joint_placements,
     obstacle_pair_arrays,
+    pairs_from_fields,
     point_jacobians,
     segment_pairs,
     self_pair_arrays,
@@ -663,23 +663,29 @@ class KinematicState:
         return (np.array(data.J) if copy else data.J), oMi
 
     @staticmethod
-    def step_pairs(robot: Robot, J_world: FloatArray, oMi: FloatArray, centres: FloatArray, radii: FloatArray,
-                   max_distance: float, self_max_distance: float) -> tuple[ObstaclePairs, SelfPairs]:
-        """:meth:`obstacle_pairs` of the movable capsules and :meth:`self_pairs` at the
-        configuration of :meth:`joints`' output, all geometry in one compiled call
-        (:func:`wbsafe.geometry.step_pair_arrays`): the safety filter's per-step path.
-        Inputs are not checked: C-contiguous float64 ``centres`` (m, >= 3; the filter
-        passes the (m, 6) belief means) and ``radii`` (m,), finite."""
-        obs, slf = step_pair_arrays(
+    def step_pair_fields(robot: Robot, J_world: FloatArray, oMi: FloatArray, centres: FloatArray, radii: FloatArray,
+                         max_distance: float, self_max_distance: float) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+        """:meth:`step_pairs` as bare arrays: ``(obstacle_fields, self_fields)``, the fields
+        of :class:`ObstaclePairs` and :class:`SelfPairs` in declaration order (the safety
+        filter's per-step path, which builds the objects only when they are asked for).
+        Inputs are not checked (see :meth:`step_pairs`)."""
+        return step_pair_arrays(  # type: ignore[no-any-return]
             oMi, robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius, robot._cap_movable, centres, radii,
             max_distance, robot.self_collision_pairs, robot._cap_reach, self_max_distance, J_world,
             robot._cap_support,
         )
-        kk, jj, dist, p, n, d_s, r_link, J = obs
-        pairs, s_dist, p1, p2, s_n, grad = slf
-        return (assemble(ObstaclePairs, capsule=kk, obstacle=jj, distance=dist, p=p, normal=n, d_s=d_s,
-                         radius_link=r_link, J=J),
-                assemble(SelfPairs, pair=pairs, distance=s_dist, p1=p1, p2=p2, normal=s_n, gradient=grad))
+
+    @staticmethod
+    def step_pairs(robot: Robot, J_world: FloatArray, oMi: FloatArray, centres: FloatArray, radii: FloatArray,
+                   max_distance: float, self_max_distance: float) -> tuple[ObstaclePairs, SelfPairs]:
+        """:meth:`obstacle_pairs` of the movable capsules and :meth:`self_pairs` at the
+        configuration of :meth:`joints`' output, all geometry in one compiled call
+        (:func:`wbsafe.geometry.step_pair_arrays`). Inputs are not checked: C-contiguous
+        float64 ``centres`` (m, >= 3; the filter passes the (m, 6) belief means) and
+        ``radii`` (m,), finite."""
+        obs, slf = KinematicState.step_pair_fields(robot, J_world, oMi, centres, radii, max_distance,
+                                                   self_max_distance)
+        return pairs_from_fields(obs, slf)
 
     def ee_placement(self) -> pin.SE3:
         """World placement of the end-effector frame."""

@@ -40,6 +40,8 @@ from wbsafe.solvers.base import cone_values
 __all__ = ["Barrier", "Constraint", "ConstraintBatch", "PairGeometry"]
 
 FloatArray = NDArray[np.float64]
+#: ``(A, b, c, d, has_cone_part)`` of a batch of constraints (see :class:`ConstraintBatch`)
+RowArrays = tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool]
 
 
 @dataclass(frozen=True, eq=False)
@@ -434,6 +436,15 @@ class Barrier(abc.ABC):
         ``covs`` (M, 6, 6), validated by the caller (the filter's per-step path)."""
         delta, mu_v, c, dist, core = pair_basics(geom.p, geom.J, geom.obstacle, means, self.alpha)
         return self._build(geom, PairStates(delta=delta, mu_v=mu_v, means=means, covs=covs, c=c, dist=dist, core=core))
+
+    def row_arrays(self, p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], d_s: FloatArray,
+                   means: FloatArray, covs: FloatArray) -> RowArrays:
+        """:meth:`constraints_from_arrays` as bare arrays ``(A, b, c, d, has_cone_part)``:
+        the safety filter's per-step path, which wraps them in a :class:`ConstraintBatch`
+        only when asked. Inputs unchecked: the fields of a :class:`PairGeometry` and
+        C-contiguous float64 ``means`` (M, 6), ``covs`` (M, 6, 6)."""
+        batch = self.constraints_from_arrays(PairGeometry.trusted(p, J, d_s, obstacle), means, covs)
+        return batch.A, batch.b, batch.c, batch.d, batch.has_cone_part
 
     def constraint(self, p: ArrayLike, J: ArrayLike, d_s: float, belief: Belief) -> Constraint:
         """Single-pair convenience: ``p`` (3,) [m], ``J`` (3, nv), ``d_s`` [m]."""

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from wbsafe.ambiguity import AMBIGUITY_MODES, AmbiguityMode, chi3_tail_moments, surrogate_arrays, tau
 from wbsafe.barriers._kernels import scaled_cones, tight_rows
@@ -17,6 +17,7 @@ from wbsafe.barriers.base import (
     FloatArray,
     PairGeometry,
     PairStates,
+    RowArrays,
     check_choice,
     check_param,
 )
@@ -124,17 +125,24 @@ class DrcbfTightBarrier(Barrier):
         return C_xi, C_v, T
 
     def constraints_from_arrays(self, geom: PairGeometry, means: FloatArray, covs: FloatArray) -> ConstraintBatch:
-        """The filter's per-step path: the same rows as :meth:`constraints`, built by one
-        compiled pass (:func:`~wbsafe.barriers._kernels.tight_rows`) instead of array
-        operations (tested equal)."""
+        """The same rows as :meth:`constraints`, built by one compiled pass
+        (:func:`~wbsafe.barriers._kernels.tight_rows`) instead of array operations (tested
+        equal)."""
+        A, b, c, d, cone_part = self.row_arrays(geom.p, geom.J, geom.obstacle, geom.d_s,
+                                                np.ascontiguousarray(means, dtype=np.float64),
+                                                np.ascontiguousarray(covs, dtype=np.float64))
+        return ConstraintBatch.trusted(A, b, c, d, has_cone_part=cone_part)
+
+    def row_arrays(self, p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], d_s: FloatArray,
+                   means: FloatArray, covs: FloatArray) -> RowArrays:
         A, b, c, d, any_cone = tight_rows(
-            geom.p, geom.J, geom.obstacle, geom.d_s, np.ascontiguousarray(means, dtype=np.float64),
-            np.ascontiguousarray(covs, dtype=np.float64), self.kappa, self.alpha, self.margin, self._tau, self._m1,
+            p, J, obstacle, d_s, means, covs, self.kappa, self.alpha, self.margin, self._tau, self._m1,
             self._m2, self.eps, self.ambiguity == "joint", self.tail == "markov",
         )
-        if not any_cone:
-            return self._linear_batch(c, d)
-        return ConstraintBatch.trusted(A, b, c, d, has_cone_part=True)
+        if not any_cone:  # every row linear: no cone part at all
+            P, nv = c.shape
+            return np.zeros((P, 0, nv)), np.zeros((P, 0)), c, d, False
+        return A, b, c, d, True
 
     def _terms(self, geom: PairGeometry, st: PairStates) -> tuple[FloatArray, FloatArray, FloatArray]:
         C_xi, C_v, T = self._obstacle_terms(st.covs)  # once per obstacle

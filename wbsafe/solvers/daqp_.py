@@ -28,6 +28,10 @@ _STATUS = {
 }
 
 
+def _writable(a: FloatArray) -> FloatArray:
+    return a if a.flags.writeable else a.copy()
+
+
 def solve_qp_daqp(
     P: FloatArray,
     q: FloatArray,
@@ -49,7 +53,8 @@ def solve_qp_daqp(
     bupper = np.concatenate((ub, h))
     blower = np.concatenate((lb, np.full(r, -_INF)))
     sense = np.zeros(n + r, dtype=np.intc)  # DAQP's C int flags (np.intc is ctypes.c_int)
-    x, _, exitflag, info = daqp.solve(P, q, G, bupper, blower, sense)
+    # DAQP's typed memoryviews need writable buffers (the filter's P is a shared, read-only array)
+    x, _, exitflag, info = daqp.solve(_writable(P), _writable(q), _writable(G), bupper, blower, sense)
     found = exitflag >= 1
     status = _STATUS.get(int(exitflag), f"exitflag {exitflag}")
     if not found:
