@@ -827,6 +827,16 @@ def test_result_problem_built_on_access_equals_build(ur3: Robot, method: str) ->
     assert any(not lazy and status != "solved" for lazy, status in seen), seen
 
 
+def test_compiled_step_parameters_are_fixed(ur3: Robot) -> None:
+    """Parameters baked into the compiled step's tables cannot drift from it."""
+    f = SafetyFilter(ur3, influence_distance=0.2)
+    with pytest.raises(ParameterError, match="influence_distance is fixed at construction"):
+        f.influence_distance = 0.5
+    assert f.influence_distance == 0.2
+    f.blend_steps = 3  # read at every step: may change
+    assert f.blend_steps == 3
+
+
 def test_unknown_solver_is_rejected_at_construction(ur3: Robot) -> None:
     with pytest.raises(ParameterError, match=r"unknown solver 'gurobi'"):
         SafetyFilter(ur3, solver="gurobi")

@@ -51,7 +51,7 @@ from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, DrRadiusBarrier,
 from wbsafe.barriers.base import RowArrays, check_param
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import ParameterError, ShapeError
-from wbsafe.geometry import ObstaclePairs, SelfPairs, pairs_from_fields
+from wbsafe.geometry import ObstaclePairs, SelfPairs, pairs_from_fields, step_pair_arrays
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
 from wbsafe.solvers.base import max_violation_arrays
@@ -186,6 +186,30 @@ def _box_bounds(vmax: FloatArray, iq: NDArray[np.int64], iv: NDArray[np.int64], 
             lb[j] = mid
             ub[j] = mid
     return lb, ub
+
+
+@njit(cache=True)
+def _pairs_rows_bounds(
+    oMi: FloatArray, J_world: FloatArray, centres: FloatArray, radii: FloatArray, q: FloatArray,
+    cap_joint: NDArray[np.int64], cap_ends: FloatArray, cap_radius: FloatArray, cap_movable: NDArray[np.bool_],
+    max_distance: float, self_pairs: NDArray[np.int64], cap_reach: FloatArray, self_max_distance: float,
+    cap_support: FloatArray, self_alpha: float, self_margin: float, vmax: FloatArray, lim_iq: NDArray[np.int64],
+    lim_iv: NDArray[np.int64], lim_lo: FloatArray, lim_hi: FloatArray, limit_alpha: float,
+) -> tuple[tuple[Any, ...], tuple[Any, ...], FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The step's geometry and its fixed rows in one compiled call: the obstacle and self
+    pairs (:func:`wbsafe.geometry.step_pair_arrays`), the self-collision rows
+    ``-grad . u <= alpha_s (d - margin)`` (``d_dot = grad . u >= -alpha_s (d - margin)``)
+    and the box bounds (:func:`_box_bounds`).
+
+    Returns ``(obstacle_fields, self_fields, self_G (s, nv), self_h (s,), lb, ub)``.
+    """
+    obs, slf = step_pair_arrays(oMi, cap_joint, cap_ends, cap_radius, cap_movable, centres, radii, max_distance,
+                                self_pairs, cap_reach, self_max_distance, J_world, cap_support)
+    distance, grad = slf[1], slf[5]
+    self_G = -grad
+    self_h = self_alpha * (distance - self_margin)
+    lb, ub = _box_bounds(vmax, lim_iq, lim_iv, lim_lo, lim_hi, q, limit_alpha)
+    return obs, slf, self_G, self_h, lb, ub
 
 
 class FilterStatus(enum.StrEnum):
@@ -547,6 +571,23 @@ class SafetyFilter:
         self._solver_cache: dict[str, SolverBackend] = {"cuts": self._cuts, "dual": self._dual}
         self._capsule_links = [c.link for c in robot.capsules]
         self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi = self._limit_indices()
+        # the constant arguments of _pairs_rows_bounds, in its order
+        self._step_tables = (
+            robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius, robot._cap_movable,
+            self.influence_distance, robot.self_collision_pairs, robot._cap_reach,
+            self.self_influence_distance if self.self_collision else -np.inf, robot._cap_support, self.self_alpha,
+            self.self_margin, robot.velocity_limit, self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi,
+            self.limit_alpha,
+        )
+
+    #: parameters copied into the compiled step's tables at construction
+    _FIXED = frozenset({"influence_distance", "self_collision", "self_alpha", "self_margin",
+                        "self_influence_distance", "limit_alpha"})
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in self._FIXED and "_step_tables" in self.__dict__:
+            raise ParameterError(f"SafetyFilter.{name} is fixed at construction; make a new SafetyFilter")
+        super().__setattr__(name, value)
 
     # ----------------------------------------------------------------- set-up
     @staticmethod
@@ -610,12 +651,6 @@ class SafetyFilter:
         hi[~(np.isfinite(hi) & (hi < 1e9))] = np.inf
         return iq_a, iv_a, lo, hi
 
-    def _bounds(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Box bounds: speed limits merged with the position-limit CBFs
-        ``alpha_l (q_lo - q) <= q_dot <= alpha_l (q_hi - q)``."""
-        return _box_bounds(self.robot.velocity_limit, self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi, q,
-                           self.limit_alpha)
-
     def _weight_matrix(self, q: FloatArray) -> FloatArray:
         nv = self.robot.nv
         if self._weights is None:
@@ -653,19 +688,14 @@ class SafetyFilter:
             radii = np.array([ob.radius for ob in obstacles])
         else:
             means, covs, radii = np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros(0)
-        # every pair in one compiled call; obstacles are validated at construction
-        self_reach = self.self_influence_distance if self.self_collision else -np.inf
-        obs, slf = KinematicState.step_pair_fields(robot, J_world, oMi, means, radii, self.influence_distance,
-                                                   self_reach)  # the kernel reads the first 3 columns
+        # every pair, the self-collision rows and the box bounds in one compiled call (obstacles
+        # are validated at construction; the kernel reads the means' first 3 columns)
+        obs, slf, self_G, self_h, lb, ub = _pairs_rows_bounds(oMi, J_world, means, radii, qv, *self._step_tables)
         t2 = time.perf_counter()
         if len(obs[0]):  # obs: capsule, obstacle, distance, p, normal, d_s, radius_link, J
             rows = self.barrier.row_arrays(obs[3], obs[7], obs[1], obs[5], means, covs)
         else:
             rows = self._no_rows
-        # self-collision: d_dot = grad . u >= -alpha_s (d - margin)  <=>  -grad . u <= alpha_s (d - margin)
-        self_G = -slf[5]
-        self_h = self.self_alpha * (slf[1] - self.self_margin)
-        lb, ub = self._bounds(qv)
         if self._weights is None:
             W, P, q_cost = self._identity, self._two_identity, -2.0 * un
         else:

@@ -663,19 +663,6 @@ class KinematicState:
         return (np.array(data.J) if copy else data.J), oMi
 
     @staticmethod
-    def step_pair_fields(robot: Robot, J_world: FloatArray, oMi: FloatArray, centres: FloatArray, radii: FloatArray,
-                         max_distance: float, self_max_distance: float) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
-        """:meth:`step_pairs` as bare arrays: ``(obstacle_fields, self_fields)``, the fields
-        of :class:`ObstaclePairs` and :class:`SelfPairs` in declaration order (the safety
-        filter's per-step path, which builds the objects only when they are asked for).
-        Inputs are not checked (see :meth:`step_pairs`)."""
-        return step_pair_arrays(  # type: ignore[no-any-return]
-            oMi, robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius, robot._cap_movable, centres, radii,
-            max_distance, robot.self_collision_pairs, robot._cap_reach, self_max_distance, J_world,
-            robot._cap_support,
-        )
-
-    @staticmethod
     def step_pairs(robot: Robot, J_world: FloatArray, oMi: FloatArray, centres: FloatArray, radii: FloatArray,
                    max_distance: float, self_max_distance: float) -> tuple[ObstaclePairs, SelfPairs]:
         """:meth:`obstacle_pairs` of the movable capsules and :meth:`self_pairs` at the
@@ -683,8 +670,11 @@ class KinematicState:
         (:func:`wbsafe.geometry.step_pair_arrays`). Inputs are not checked: C-contiguous
         float64 ``centres`` (m, >= 3; the filter passes the (m, 6) belief means) and
         ``radii`` (m,), finite."""
-        obs, slf = KinematicState.step_pair_fields(robot, J_world, oMi, centres, radii, max_distance,
-                                                   self_max_distance)
+        obs, slf = step_pair_arrays(
+            oMi, robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius, robot._cap_movable, centres, radii,
+            max_distance, robot.self_collision_pairs, robot._cap_reach, self_max_distance, J_world,
+            robot._cap_support,
+        )
         return pairs_from_fields(obs, slf)
 
     def ee_placement(self) -> pin.SE3:
