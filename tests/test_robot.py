@@ -264,6 +264,11 @@ def _compiled_fk_matches_pinocchio(robot: Robot, rng: np.random.Generator) -> No
         q = robot.random_configuration(rng)
         pin.forwardKinematics(robot.model, robot.data, q)
         np.testing.assert_allclose(joint_placements(q, *robot._fk_tables), np.array(robot.data.oMi), atol=1e-12)
+        pin.computeJointJacobians(robot.model, robot.data, q)
+        J_ref, oMi_ref = np.array(robot.data.J), np.array(robot.data.oMi)
+        J, oMi = KinematicState.joints_compiled(robot, q)
+        np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(oMi, oMi_ref, rtol=0, atol=1e-12)
 
 
 def test_compiled_fk_handles_prismatic_unaligned_and_fixed_joints(tmp_path):

@@ -680,7 +680,7 @@ class SafetyFilter:
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, Obstacle):
                 raise ParameterError(f"obstacles[{i}] must be a wbsafe.Obstacle, got {type(ob).__name__}")
-        J_world, oMi = KinematicState.joints(robot, qv, copy=False)  # qv is checked already; J used at once
+        J_world, oMi = KinematicState.joints_compiled(robot, qv)  # qv is checked already
         t1 = time.perf_counter()
         if obstacles:
             means = np.array([ob.mean for ob in obstacles])

@@ -98,6 +98,39 @@ def joint_placements(
 
 
 @njit(cache=True)
+def joint_kinematics(
+    q: FloatArray, parent: IntArray, placement: FloatArray, kind: IntArray, axis: FloatArray, idx_q: IntArray,
+    idx_v: IntArray, nv: int,
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`joint_placements` and the world Jacobian ``J`` (6, nv) of all joints, as
+    Pinocchio's ``computeJointJacobians`` leaves it in ``data.J``: column ``idx_v[j]`` is
+    joint ``j``'s unit motion as a spatial velocity at the world origin, rows (linear,
+    angular). Revolute about the world axis ``w`` through ``o``: ``(o x w, w)``;
+    prismatic along ``w``: ``(w, 0)``. Returns ``(oMi, J)``.
+    """
+    oMi = joint_placements(q, parent, placement, kind, axis, idx_q)
+    J = np.zeros((6, nv))
+    for j in range(1, parent.shape[0]):
+        k = kind[j]
+        if k == JOINT_FIXED:
+            continue
+        R = oMi[j]
+        wx = R[0, 0] * axis[j, 0] + R[0, 1] * axis[j, 1] + R[0, 2] * axis[j, 2]
+        wy = R[1, 0] * axis[j, 0] + R[1, 1] * axis[j, 1] + R[1, 2] * axis[j, 2]
+        wz = R[2, 0] * axis[j, 0] + R[2, 1] * axis[j, 1] + R[2, 2] * axis[j, 2]
+        col = idx_v[j]
+        if k == JOINT_PRISMATIC:
+            J[0, col], J[1, col], J[2, col] = wx, wy, wz
+        else:
+            ox, oy, oz = R[0, 3], R[1, 3], R[2, 3]
+            J[0, col] = oy * wz - oz * wy
+            J[1, col] = oz * wx - ox * wz
+            J[2, col] = ox * wy - oy * wx
+            J[3, col], J[4, col], J[5, col] = wx, wy, wz
+    return oMi, J
+
+
+@njit(cache=True)
 def capsule_endpoints(oMi: FloatArray, joint: IntArray, ends: FloatArray) -> tuple[FloatArray, FloatArray]:
     """World end points ``a, b`` (K, 3) of capsules given joint placements.
 

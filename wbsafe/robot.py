@@ -39,6 +39,7 @@ from wbsafe.geometry import (
     ObstaclePairs,
     SelfPairs,
     capsule_endpoints,
+    joint_kinematics,
     joint_placements,
     obstacle_pair_arrays,
     pairs_from_fields,
@@ -420,6 +421,9 @@ class Robot:
     def _prepare_capsule_arrays(self) -> None:
         """Per-capsule constants for the per-step kinematics (see :class:`KinematicState`)."""
         self._fk_tables = _fk_tables(self.model)
+        # velocity index of each joint, for the compiled Jacobian (geometry.joint_kinematics)
+        self._fk_idx_v = np.array([self.model.joints[j].idx_v if j else 0 for j in range(self.model.njoints)],
+                                  dtype=np.int64)
         K = len(self.capsules)
         model = self.model
         self._cap_joint = np.zeros(K, dtype=np.int64)
@@ -661,6 +665,17 @@ class KinematicState:
         fk = robot._fk_tables
         oMi = joint_placements(q, *fk) if fk is not None else np.array(data.oMi)
         return (np.array(data.J) if copy else data.J), oMi
+
+    @staticmethod
+    def joints_compiled(robot: Robot, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:meth:`joints` in one compiled call (:func:`wbsafe.geometry.joint_kinematics`,
+        tested equal to Pinocchio's) when the robot's joints allow it, fresh arrays; it
+        leaves ``robot.data`` as it was. The safety filter's per-step path."""
+        fk = robot._fk_tables
+        if fk is None:
+            return KinematicState.joints(robot, q)
+        oMi, J = joint_kinematics(q, *fk, robot._fk_idx_v, robot.nv)
+        return J, oMi
 
     @staticmethod
     def step_pairs(robot: Robot, J_world: FloatArray, oMi: FloatArray, centres: FloatArray, radii: FloatArray,
