@@ -189,6 +189,21 @@ def _box_bounds(vmax: FloatArray, iq: NDArray[np.int64], iv: NDArray[np.int64], 
 
 
 @njit(cache=True)
+def _nonfinite_flags(q: FloatArray, u: FloatArray) -> int:
+    """Bit 1: ``q`` has a non-finite entry; bit 2: ``u`` has one."""
+    flags = 0
+    for j in range(q.shape[0]):
+        if not np.isfinite(q[j]):
+            flags |= 1
+            break
+    for j in range(u.shape[0]):
+        if not np.isfinite(u[j]):
+            flags |= 2
+            break
+    return flags
+
+
+@njit(cache=True)
 def _pairs_rows_bounds(
     oMi: FloatArray, J_world: FloatArray, centres: FloatArray, radii: FloatArray, q: FloatArray,
     cap_joint: NDArray[np.int64], cap_ends: FloatArray, cap_radius: FloatArray, cap_movable: NDArray[np.bool_],
@@ -566,6 +581,7 @@ class SafetyFilter:
         self._relax_barrier: Barrier | None = None
         #: the default cone backend; :func:`_first_solve` runs its algorithm with its settings
         self._cuts = CuttingPlaneBackend()
+        self._cut_settings = (self._cuts.tol, self._cuts.step_tol, self._cuts.max_iter, self._cuts.smooth)
         self._dual = make_solver("dual")  # the default linear backend, also the relaxed problems' first QP solver
         self._qp_relaxed_solver = self._dual
         self._solver_cache: dict[str, SolverBackend] = {"cuts": self._cuts, "dual": self._dual}
@@ -670,12 +686,18 @@ class SafetyFilter:
         kernels' outputs); :func:`_filter_problem` wraps them in the per-step objects."""
         t0 = time.perf_counter()
         robot = self.robot
-        qv = robot.check_q(q)
+        qv = np.asarray(q, dtype=float)
         un = np.asarray(u_nom, dtype=float)
+        if qv.shape != (robot.nq,):
+            robot.check_q(qv)  # raises its ShapeError
         if un.shape != (robot.nv,):
             raise ShapeError(f"u_nom must have shape ({robot.nv},), got {un.shape}")
-        nominal_valid = math.isfinite(un.sum()) or bool(np.all(np.isfinite(un)))
-        if not nominal_valid:
+        nominal_valid = True
+        nonfinite = _nonfinite_flags(qv, un)  # both checks in one compiled call
+        if nonfinite & 1:
+            robot.check_q(qv)  # raises its NonFiniteError
+        if nonfinite & 2:  # documented: a non-finite nominal command is replaced by zeros
+            nominal_valid = False
             un = np.zeros(robot.nv)
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, Obstacle):
@@ -751,10 +773,9 @@ class SafetyFilter:
         diagonal = not isinstance(self._weights, str)
         outcome = _FAILED
         if self._solver_override is None:  # the default backends: passthrough and solve in one compiled call
-            cuts = self._cuts
             outcome, x, iters = _first_solve(st.u_nom, diagonal, st.P, st.q_cost, st.lb, st.ub, st.G, st.h,
-                                             cones[0], cones[1], cones[2], cones[3], has_cones, cuts.tol,
-                                             cuts.step_tol, cuts.max_iter, cuts.smooth)
+                                             cones[0], cones[1], cones[2], cones[3], has_cones,
+                                             *self._cut_settings)
             if outcome == _PASSED:
                 return x, FilterStatus.SOLVED, "passthrough", 0, np.zeros(n_slack), 1.0, None
             if outcome == _SOLVED:
