@@ -22,6 +22,7 @@ from wbsafe.exceptions import (
     UnknownRobotError,
     WbsafeError,
 )
+from wbsafe.filter import Obstacle, SafetyFilter
 from wbsafe.geometry import joint_placements
 from wbsafe.robot import KinematicState, Robot
 
@@ -415,3 +416,12 @@ def test_step_pairs_equal_the_separate_pair_calls(robot, rng):
             np.testing.assert_array_equal(getattr(pairs, f), getattr(ref, f), err_msg=f)
         for f in ("pair", "distance", "p1", "p2", "normal", "gradient"):
             np.testing.assert_array_equal(getattr(sp, f), getattr(ref_self, f), err_msg=f)
+        # the safety filter's step (compiled Jacobian, packed fields) gives the same pairs
+        obstacles = [Obstacle(m, 1e-4 * np.eye(6), r) for m, r in zip(means, radii, strict=True)]
+        fp = SafetyFilter(robot, influence_distance=0.3, self_influence_distance=0.1).build(q, np.zeros(robot.nv),
+                                                                                            obstacles)
+        for f in ("capsule", "obstacle", "distance", "p", "normal", "d_s", "radius_link", "J"):
+            np.testing.assert_allclose(getattr(fp.pairs, f), getattr(ref, f), rtol=0, atol=1e-12, err_msg=f)
+        for f in ("pair", "distance", "p1", "p2", "normal", "gradient"):
+            np.testing.assert_allclose(getattr(fp.self_pairs, f), getattr(ref_self, f), rtol=0, atol=1e-12, err_msg=f)
+        assert len(ref_self) == len(fp.self_h)

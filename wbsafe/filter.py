@@ -210,21 +210,61 @@ def _pairs_rows_bounds(
     max_distance: float, self_pairs: NDArray[np.int64], cap_reach: FloatArray, self_max_distance: float,
     cap_support: FloatArray, self_alpha: float, self_margin: float, vmax: FloatArray, lim_iq: NDArray[np.int64],
     lim_iv: NDArray[np.int64], lim_lo: FloatArray, lim_hi: FloatArray, limit_alpha: float,
-) -> tuple[tuple[Any, ...], tuple[Any, ...], FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+           NDArray[np.int64], FloatArray]:
     """The step's geometry and its fixed rows in one compiled call: the obstacle and self
     pairs (:func:`wbsafe.geometry.step_pair_arrays`), the self-collision rows
     ``-grad . u <= alpha_s (d - margin)`` (``d_dot = grad . u >= -alpha_s (d - margin)``)
     and the box bounds (:func:`_box_bounds`).
 
-    Returns ``(obstacle_fields, self_fields, self_G (s, nv), self_h (s,), lb, ub)``.
+    Returns ``(obstacle, p, d_s, J, self_G (s, nv), self_h (s,), lb, ub, int_diag,
+    float_diag)``: the arrays the step uses, then the pairs' other fields packed in two
+    buffers (each returned array costs a fraction of a microsecond; these are read only
+    when the pairs are asked for, see :func:`_unpack_pairs`).
     """
     obs, slf = step_pair_arrays(oMi, cap_joint, cap_ends, cap_radius, cap_movable, centres, radii, max_distance,
                                 self_pairs, cap_reach, self_max_distance, J_world, cap_support)
-    distance, grad = slf[1], slf[5]
+    kk, jj, dist, p, n, d_s, r_link, J = obs
+    pairs, s_dist, p1, p2, s_n, grad = slf
+    P = jj.shape[0]
+    S = s_dist.shape[0]
+    nv = J.shape[2]
+    int_diag = np.empty(P + 2 * S, dtype=np.int64)
+    int_diag[:P] = kk
+    float_diag = np.empty(5 * P + (10 + nv) * S)
+    float_diag[:P] = dist
+    float_diag[P:4 * P] = n.ravel()
+    float_diag[4 * P:5 * P] = r_link
+    o = 5 * P
+    for i in range(S):
+        int_diag[P + 2 * i] = pairs[i, 0]
+        int_diag[P + 2 * i + 1] = pairs[i, 1]
+        float_diag[o + i] = s_dist[i]
+        for a in range(3):
+            float_diag[o + S + 3 * i + a] = p1[i, a]
+            float_diag[o + 4 * S + 3 * i + a] = p2[i, a]
+            float_diag[o + 7 * S + 3 * i + a] = s_n[i, a]
+        for j in range(nv):
+            float_diag[o + 10 * S + nv * i + j] = grad[i, j]
     self_G = -grad
-    self_h = self_alpha * (distance - self_margin)
+    self_h = self_alpha * (s_dist - self_margin)
     lb, ub = _box_bounds(vmax, lim_iq, lim_iv, lim_lo, lim_hi, q, limit_alpha)
-    return obs, slf, self_G, self_h, lb, ub
+    return jj, p, d_s, J, self_G, self_h, lb, ub, int_diag, float_diag
+
+
+def _unpack_pairs(obstacle: NDArray[np.int64], p: FloatArray, d_s: FloatArray, J: FloatArray,
+                  int_diag: NDArray[np.int64], float_diag: FloatArray) -> tuple[ObstaclePairs, SelfPairs]:
+    """The :class:`ObstaclePairs` and :class:`SelfPairs` of :func:`_pairs_rows_bounds`'
+    output (the packed fields as views of its buffers)."""
+    P, nv = J.shape[0], J.shape[2]
+    S = (int_diag.shape[0] - P) // 2
+    o = 5 * P
+    f = float_diag
+    obs = (int_diag[:P], obstacle, f[:P], p, f[P:4 * P].reshape(P, 3), d_s, f[4 * P:o], J)
+    slf = (int_diag[P:].reshape(S, 2), f[o:o + S], f[o + S:o + 4 * S].reshape(S, 3),
+           f[o + 4 * S:o + 7 * S].reshape(S, 3), f[o + 7 * S:o + 10 * S].reshape(S, 3),
+           f[o + 10 * S:o + (10 + nv) * S].reshape(S, nv))
+    return pairs_from_fields(obs, slf)
 
 
 class FilterStatus(enum.StrEnum):
@@ -300,8 +340,7 @@ class _StepArrays(NamedTuple):
     ub: FloatArray
     means: FloatArray
     covs: FloatArray
-    pair_fields: tuple[Any, ...]  # the fields of ObstaclePairs, in order
-    self_fields: tuple[Any, ...]  # the fields of SelfPairs, in order
+    pair_arrays: tuple[Any, ...]  # _pairs_rows_bounds' (obstacle, p, d_s, J, int_diag, float_diag)
     rows: RowArrays  # the obstacle pairs' constraint rows
     self_G: FloatArray
     self_h: FloatArray
@@ -317,7 +356,7 @@ class _StepArrays(NamedTuple):
 def _filter_problem(st: _StepArrays) -> FilterProblem:
     """The :class:`FilterProblem` of a step's arrays; its objects are built without
     ``__init__`` (right by construction)."""
-    pairs, sp = pairs_from_fields(st.pair_fields, st.self_fields)
+    pairs, sp = _unpack_pairs(*st.pair_arrays)
     A, b, c, d, cone_part = st.rows
     cA, cb, cc, cd = st.cone_rows
     problem = assemble(ConicProblem, P=st.P, q=st.q_cost, lb=st.lb, ub=st.ub, G=st.G, h=st.h, A=cA, b=cb, c=cc,
@@ -712,17 +751,15 @@ class SafetyFilter:
             means, covs, radii = np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros(0)
         # every pair, the self-collision rows and the box bounds in one compiled call (obstacles
         # are validated at construction; the kernel reads the means' first 3 columns)
-        obs, slf, self_G, self_h, lb, ub = _pairs_rows_bounds(oMi, J_world, means, radii, qv, *self._step_tables)
+        jj, p, d_s, J, self_G, self_h, lb, ub, int_diag, float_diag = _pairs_rows_bounds(
+            oMi, J_world, means, radii, qv, *self._step_tables)
         t2 = time.perf_counter()
-        if len(obs[0]):  # obs: capsule, obstacle, distance, p, normal, d_s, radius_link, J
-            rows = self.barrier.row_arrays(obs[3], obs[7], obs[1], obs[5], means, covs)
-        else:
-            rows = self._no_rows
+        rows = self.barrier.row_arrays(p, J, jj, d_s, means, covs) if len(jj) else self._no_rows
         if self._weights is None:
-            W, P, q_cost = self._identity, self._two_identity, -2.0 * un
+            W, P_cost, q_cost = self._identity, self._two_identity, -2.0 * un
         else:
             W = self._weight_matrix(qv)
-            P, q_cost = 2.0 * W, -2.0 * W @ un
+            P_cost, q_cost = 2.0 * W, -2.0 * W @ un
         # a linear method's rows join the linear block; a cone method's rows stay cones
         # (a row whose cone part is zero is still exact as a cone)
         A, b, c, d, cone_part = rows
@@ -732,8 +769,8 @@ class SafetyFilter:
         else:
             G, h, cones = self_G, self_h, (A, b, c, d)
         t3 = time.perf_counter()
-        return _StepArrays(qv, un, nominal_valid, W, lb, ub, means, covs, obs, slf, rows, self_G, self_h, P, q_cost,
-                           G, h, cones, self._capsule_links, (t0, t1, t2, t3))
+        return _StepArrays(qv, un, nominal_valid, W, lb, ub, means, covs, (jj, p, d_s, J, int_diag, float_diag), rows,
+                           self_G, self_h, P_cost, q_cost, G, h, cones, self._capsule_links, (t0, t1, t2, t3))
 
     # ----------------------------------------------------------------- solve
     def solve(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> FilterResult:
@@ -766,7 +803,7 @@ class SafetyFilter:
                                                     FilterProblem | None]:
         """The first try on the step's arrays; the per-step objects are built only when it
         does not settle the step (the returned problem; None when it did)."""
-        n_slack = len(st.pair_fields[0]) + len(st.self_h)
+        n_slack = len(st.pair_arrays[0]) + len(st.self_h)
         cones = st.cone_rows
         has_cones = st.rows[4]
         backend = self._solver(has_cones)
