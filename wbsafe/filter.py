@@ -2,9 +2,10 @@
 
 Per step (``solve(q, u_nom, obstacles)``):
 
-1. kinematics at ``q`` (Pinocchio, once), capsule–sphere pairs within
-   ``influence_distance`` of each obstacle mean and self-collision pairs within
-   ``self_influence_distance`` (one vectorised pass);
+1. kinematics at ``q`` (joint placements and Jacobian in one compiled call, tables read
+   from Pinocchio's model), capsule–sphere pairs within ``influence_distance`` of each
+   obstacle mean and self-collision pairs within ``self_influence_distance`` (one
+   compiled pass);
 2. one constraint per link–obstacle pair from the chosen barrier (linear row or cone);
    self-collision pairs as deterministic CBF rows ``d_dot >= -alpha_self (d - margin_self)``;
    joint position limits as CBFs ``q_dot <= alpha_limit (q_max - q)`` merged with the
@@ -25,6 +26,11 @@ Infeasibility is a normal event (policy, always a finite command):
   least-violating command of a DR cone can move a link toward the obstacle;
 - ``fallback``: the relaxed problem failed too (numerical trouble): the command is a
   brake, ``u = clip(0, lb, ub)``.
+
+The step runs on bare arrays (:class:`_StepArrays`: each compiled call's outputs); the
+per-step objects (:class:`FilterProblem` and what it holds) are built only when the
+first try (passthrough test, then the default backend in one compiled call) does not
+settle the step, or when ``FilterResult.problem`` / ``.pairs`` is first read.
 
 A non-finite ``u_nom`` is replaced by zeros (brake as nominal) and flagged in
 ``FilterResult.nominal_valid``; non-finite ``q`` or obstacle data raise, because no safe

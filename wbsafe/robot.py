@@ -633,9 +633,9 @@ def _fk_tables(model: pin.Model) -> tuple[IntArray, FloatArray, IntArray, FloatA
 class KinematicState:
     """Kinematics of one configuration: capsule end points and the world Jacobian.
 
-    Everything per step is derived from this object, so FK and Jacobians run once. The
-    hot path is written for few numpy calls: one Pinocchio call computes FK and the
-    world-frame Jacobian ``data.J`` of all joints; a point ``p`` on the link of joint
+    Everything per step is derived from this object, so FK and Jacobians run once: one
+    Pinocchio call computes FK and the world-frame Jacobian ``data.J`` of all joints (the
+    safety filter's step uses the compiled equivalent, :meth:`joints_compiled`); a point ``p`` on the link of joint
     ``j`` then has ``J_p = S_j * (J_lin - skew(p) J_ang)`` (``S_j`` masks the joints that
     do not move it), which equals ``J_lin - skew(p - o_j) J_ang`` of the joint's own
     world-aligned Jacobian (note section 1).
