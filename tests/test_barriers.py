@@ -352,6 +352,12 @@ def test_per_step_path_equals_the_belief_path(name: str, prm: dict[str, Any]) ->
         )
         for field in ("A", "b", "c", "d"):
             np.testing.assert_allclose(getattr(fast, field), getattr(ref, field), rtol=1e-12, atol=1e-14)
+        # the bare rows the safety filter's step uses (compiled for every method but drcbf)
+        rows = b.row_arrays(geom.p, geom.J, geom.obstacle, geom.d_s, np.array([x.mean for x in beliefs]),
+                            np.array([x.cov for x in beliefs]))
+        for k, field in enumerate(("A", "b", "c", "d")):
+            np.testing.assert_allclose(rows[k], getattr(ref, field), rtol=1e-12, atol=1e-14, err_msg=field)
+        assert rows[4] == ref.has_cone_part
         # all covariances zero: every row linear, for the tight bound exactly the nominal one
         zero = [Belief(x.mean, np.zeros((6, 6))) for x in beliefs]
         ref0 = b.constraints(geom, zero)

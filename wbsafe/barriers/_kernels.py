@@ -50,6 +50,41 @@ def pair_basics(
 
 
 @njit(cache=True)
+def nominal_rows(
+    p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], d_s: FloatArray, means: FloatArray, covs: FloatArray,
+    alpha: float, margin: float, kappa: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The nominal CBF rows ``0 <= c^T u + d`` of every pair in one pass (nominal,
+    fixed-margin and dr-radius): ``c = 2 J^T delta``, ``d = -2 delta^T mu_v +
+    alpha (||delta||^2 - r^2)`` with the safety distance ``r = d_s + margin +
+    kappa sqrt(tr Sigma_xixi)`` (``kappa = 0``: no inflation).
+
+    Returns ``(A, b, c, d)`` with the empty cone parts ``A`` (P, 0, nv), ``b`` (P, 0).
+    """
+    P = p.shape[0]
+    nv = J.shape[2]
+    M = means.shape[0]
+    infl = np.zeros(M)
+    if kappa != 0.0:
+        for o in range(M):
+            infl[o] = kappa * np.sqrt(max(covs[o, 0, 0] + covs[o, 1, 1] + covs[o, 2, 2], 0.0))
+    c = np.empty((P, nv))
+    d = np.empty(P)
+    for i in range(P):
+        o = obstacle[i]
+        dx = p[i, 0] - means[o, 0]
+        dy = p[i, 1] - means[o, 1]
+        dz = p[i, 2] - means[o, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        dm = dx * means[o, 3] + dy * means[o, 4] + dz * means[o, 5]
+        for j in range(nv):
+            c[i, j] = 2.0 * (dx * J[i, 0, j] + dy * J[i, 1, j] + dz * J[i, 2, j])
+        r = d_s[i] + margin + infl[o]
+        d[i] = -2.0 * dm + alpha * d2 - alpha * r * r
+    return np.zeros((P, 0, nv)), np.zeros((P, 0)), c, d
+
+
+@njit(cache=True)
 def scaled_cones(
     J: FloatArray, delta: FloatArray, mu_v: FloatArray, coef: FloatArray, alpha: float, extra_row: bool
 ) -> tuple[FloatArray, FloatArray]:

@@ -39,6 +39,10 @@ class DrRadiusBarrier(NominalBarrier):
     def params(self) -> dict[str, Any]:
         return {**super().params, "kappa": self.kappa}
 
+    @property
+    def _inflation_kappa(self) -> float:
+        return self.kappa
+
     def _safety_distance(self, geom: PairGeometry, st: PairStates) -> FloatArray:
         # Once per obstacle, then gathered to the pairs.
         tr_xx = np.trace(st.covs[:, :3, :3], axis1=1, axis2=2)

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from wbsafe.barriers.base import Barrier, ConstraintBatch, FloatArray, PairGeometry, PairStates
+import numpy as np
+from numpy.typing import NDArray
+
+from wbsafe.barriers._kernels import nominal_rows
+from wbsafe.barriers.base import Barrier, ConstraintBatch, FloatArray, PairGeometry, PairStates, RowArrays
 from wbsafe.estimation import Belief
 
 __all__ = ["NominalBarrier"]
@@ -34,6 +38,19 @@ class NominalBarrier(Barrier):
     def _build(self, geom: PairGeometry, st: PairStates) -> ConstraintBatch:
         c, d = self._nominal_rows(geom, st, self._safety_distance(geom, st))
         return self._linear_batch(c, d)
+
+    @property
+    def _inflation_kappa(self) -> float:
+        """Factor of the covariance inflation ``kappa sqrt(tr Sigma_xixi)`` of the safety
+        distance in the compiled rows (:meth:`row_arrays`): none here, dr-radius's ``kappa``."""
+        return 0.0
+
+    def row_arrays(self, p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], d_s: FloatArray,
+                   means: FloatArray, covs: FloatArray) -> RowArrays:
+        """The rows of :meth:`constraints_from_arrays` in one compiled pass
+        (:func:`~wbsafe.barriers._kernels.nominal_rows`, tested equal)."""
+        A, b, c, d = nominal_rows(p, J, obstacle, d_s, means, covs, self.alpha, self.margin, self._inflation_kappa)
+        return A, b, c, d, False
 
     def effective_radius(self, d_s: float, belief: Belief) -> float:
         """``d_s + margin`` [m]: ``u = 0`` is feasible at rest iff ``||delta|| >= d``."""
