@@ -827,12 +827,38 @@ def test_result_problem_built_on_access_equals_build(ur3: Robot, method: str) ->
     assert any(not lazy and status != "solved" for lazy, status in seen), seen
 
 
+@pytest.mark.parametrize("options", [{"weights": "inertia"}, {"solver": "clarabel"}, {"weights": np.arange(1.0, 7.0)}])
+def test_result_problem_with_weights_and_solver_override(ur3: Robot, options: dict[str, Any]) -> None:
+    """``res.problem`` (deferred or not) equals ``build()`` with a weighted cost or a named
+    backend too, and ``u`` solves it."""
+    q = ur3.home
+    ee = ur3.frame_placement(q).translation
+    near = Obstacle(np.r_[ee + np.array([0.0, 0.0, -0.12]), 0.0, 0.0, 0.3], COV, 0.05)
+    filt = SafetyFilter(ur3, "drcbf-tight", **options)
+    solved_with_pairs = 0
+    far = Obstacle(np.r_[ee + np.array([0.0, 0.0, -0.25]), 0.0, 0.0, 0.0], COV, 0.05)
+    for obstacles, u_nom in (([], np.ones(6)), ([near], np.zeros(6)), ([far], np.ones(6)), ([far], -np.ones(6)),
+                             ([near] * 2, np.ones(6))):
+        res = filt.solve(q, u_nom, obstacles)
+        fp, ref = res.problem, filt.build(q, u_nom, obstacles)
+        for name in ("P", "q", "lb", "ub", "G", "h", "A", "b", "c", "d"):
+            np.testing.assert_array_equal(getattr(fp.problem, name), getattr(ref.problem, name), err_msg=name)
+        np.testing.assert_array_equal(fp.W, ref.W)
+        if res.status == "solved":
+            sol = make_solver("clarabel").solve(fp.problem)
+            np.testing.assert_allclose(res.u, sol.x, rtol=0, atol=1e-5)
+            solved_with_pairs += len(fp.pairs) > 0
+    assert solved_with_pairs >= 1
+
+
 def test_compiled_step_parameters_are_fixed(ur3: Robot) -> None:
     """Parameters baked into the compiled step's tables cannot drift from it."""
     f = SafetyFilter(ur3, influence_distance=0.2)
     with pytest.raises(ParameterError, match="influence_distance is fixed at construction"):
         f.influence_distance = 0.5
     assert f.influence_distance == 0.2
+    with pytest.raises(ParameterError, match="robot is fixed"):
+        f.robot = ur3
     f.blend_steps = 3  # read at every step: may change
     assert f.blend_steps == 3
 

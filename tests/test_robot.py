@@ -402,8 +402,9 @@ def test_cli_inspect_runs():
 def test_step_pairs_equal_the_separate_pair_calls(robot, rng):
     """The filter's fused geometry call gives the pairs of ``obstacle_pairs`` (movable capsules)
     and ``self_pairs``, field by field, with centres read from wider (m, 6) rows."""
-    for _ in range(5):
-        q = robot.random_configuration(rng)
+    n_self = 0
+    for k in range(8):
+        q = robot.random_configuration(rng) if k < 7 else _folded(robot)
         st = robot.kinematics(q)
         means = np.hstack([rng.uniform(-0.6, 0.6, size=(6, 3)) + np.array([0.0, 0.0, 0.4]), rng.normal(size=(6, 3))])
         radii = rng.uniform(0.02, 0.1, size=6)
@@ -425,3 +426,34 @@ def test_step_pairs_equal_the_separate_pair_calls(robot, rng):
         for f in ("pair", "distance", "p1", "p2", "normal", "gradient"):
             np.testing.assert_allclose(getattr(fp.self_pairs, f), getattr(ref_self, f), rtol=0, atol=1e-12, err_msg=f)
         assert len(ref_self) == len(fp.self_h)
+        n_self += len(ref_self)
+    assert n_self > 0  # the self-pair fields were compared, not only empty arrays
+
+
+def _folded(robot: Robot) -> np.ndarray:
+    """A configuration with capsules within the self-pair reach (elbow folded back)."""
+    best, best_n = robot.home, -1
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        q = robot.random_configuration(rng)
+        n = len(robot.kinematics(q).self_pairs(max_distance=0.1))
+        if n > best_n:
+            best, best_n = q, n
+    return np.asarray(best)
+
+
+def test_filter_kinematics_without_compiled_tables(robot, monkeypatch):
+    """A robot whose joints the compiled kinematics do not cover (``_fk_tables is None``)
+    runs Pinocchio on the filter's path, with the same answer."""
+    q = robot.random_configuration(np.random.default_rng(5))
+    J_c, oMi_c = KinematicState.joints_compiled(robot, q)
+    ee = robot.frame_placement(q).translation
+    obstacles = [Obstacle(np.r_[ee + np.array([0.0, 0.0, -0.1]), 0.0, 0.0, 0.2], 1e-4 * np.eye(6), 0.05)]
+    ref = SafetyFilter(robot).solve(q, np.ones(robot.nv), obstacles)
+    monkeypatch.setattr(robot, "_fk_tables", None)
+    J_p, oMi_p = KinematicState.joints_compiled(robot, q)
+    np.testing.assert_allclose(J_p, J_c, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(oMi_p, oMi_c, rtol=0, atol=1e-12)
+    res = SafetyFilter(robot).solve(q, np.ones(robot.nv), obstacles)
+    assert (res.status, res.solver) == (ref.status, ref.solver)
+    np.testing.assert_allclose(res.u, ref.u, rtol=0, atol=1e-9)

@@ -445,8 +445,8 @@ class FilterResult:
             ``solved``; in [0, 1) when a cone method was infeasible and ``blend_steps > 0``
             found a feasible blend of its constraints with the ``dr-radius`` rows (see
             :class:`SafetyFilter`); NaN when the slack problem or the brake ran.
-
-        step_arrays: the step's kernel outputs, from which :attr:`problem` is built.
+        step_arrays: the step's kernel outputs (internal), from which :attr:`problem` is
+            built.
 
     :attr:`problem` (the assembled :class:`FilterProblem`), :attr:`pairs` (the
     link–obstacle pairs considered, within the influence distance) and the per-pair
@@ -608,12 +608,6 @@ class SafetyFilter:
         self._weights = self._check_weights(weights)
         self._identity = np.eye(robot.nv)
         self._identity.flags.writeable = False  # shared by every step's FilterProblem
-        self._two_identity = 2.0 * self._identity  # the cost's P = 2 W with W = I
-        self._two_identity.flags.writeable = False
-        no_rows = ConstraintBatch.empty(robot.nv)
-        for arr in (no_rows.A, no_rows.b, no_rows.c, no_rows.d):
-            arr.flags.writeable = False  # shared by every step without obstacle pairs
-        self._no_rows: RowArrays = (no_rows.A, no_rows.b, no_rows.c, no_rows.d, False)
         self._solver_override = solver
         if isinstance(solver, str):
             backend = make_solver(solver)  # an unknown name fails here, not at the first step
@@ -626,6 +620,7 @@ class SafetyFilter:
         self._relax_barrier: Barrier | None = None
         #: the default cone backend; :func:`_first_solve` runs its algorithm with its settings
         self._cuts = CuttingPlaneBackend()
+        # read once: _first_solve runs the SQP with these (the backend's settings are fixed here)
         self._cut_settings = (self._cuts.tol, self._cuts.step_tol, self._cuts.max_iter, self._cuts.smooth)
         self._dual = make_solver("dual")  # the default linear backend, also the relaxed problems' first QP solver
         self._qp_relaxed_solver = self._dual
@@ -642,7 +637,7 @@ class SafetyFilter:
         )
 
     #: parameters copied into the compiled step's tables at construction
-    _FIXED = frozenset({"influence_distance", "self_collision", "self_alpha", "self_margin",
+    _FIXED = frozenset({"robot", "influence_distance", "self_collision", "self_alpha", "self_margin",
                         "self_influence_distance", "limit_alpha"})
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -760,9 +755,15 @@ class SafetyFilter:
         jj, p, d_s, J, self_G, self_h, lb, ub, int_diag, float_diag = _pairs_rows_bounds(
             oMi, J_world, means, radii, qv, *self._step_tables)
         t2 = time.perf_counter()
-        rows = self.barrier.row_arrays(p, J, jj, d_s, means, covs) if len(jj) else self._no_rows
+        if len(jj):
+            rows = self.barrier.row_arrays(p, J, jj, d_s, means, covs)
+        else:
+            nv = robot.nv
+            rows = (np.zeros((0, 0, nv)), np.zeros((0, 0)), np.zeros((0, nv)), np.zeros(0), False)
         if self._weights is None:
-            W, P_cost, q_cost = self._identity, self._two_identity, -2.0 * un
+            # fresh arrays into the kernels: numba compiles a variant per read-only input,
+            # and a backend may not expect shared ones
+            W, P_cost, q_cost = self._identity, 2.0 * self._identity, -2.0 * un
         else:
             W = self._weight_matrix(qv)
             P_cost, q_cost = 2.0 * W, -2.0 * W @ un

@@ -655,10 +655,11 @@ class KinematicState:
     @staticmethod
     def joints(robot: Robot, q: FloatArray, copy: bool = True) -> tuple[FloatArray, FloatArray]:
         """World Jacobian ``J_world`` (6, nv) of all joints and the joint placements ``oMi``
-        (nj, 4, 4) at ``q`` (one Pinocchio call, then compiled forward kinematics).
+        (nj, 4, 4) at ``q`` (one Pinocchio call, then compiled forward kinematics); it
+        leaves ``robot.data`` updated at ``q``.
 
         ``copy=False`` returns ``J_world`` as a view of ``robot.data``, valid until the
-        robot's next kinematics call (the safety filter's step uses it at once).
+        robot's next kinematics call.
         """
         model, data = robot.model, robot.data
         pin.computeJointJacobians(model, data, q)
@@ -669,8 +670,9 @@ class KinematicState:
     @staticmethod
     def joints_compiled(robot: Robot, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """:meth:`joints` in one compiled call (:func:`wbsafe.geometry.joint_kinematics`,
-        tested equal to Pinocchio's) when the robot's joints allow it, fresh arrays; it
-        leaves ``robot.data`` as it was. The safety filter's per-step path."""
+        tested equal to Pinocchio's), as fresh arrays: the safety filter's per-step path.
+        ``robot.data`` is not updated, except for robots whose joints the compiled
+        kinematics do not cover (``robot._fk_tables is None``), where :meth:`joints` runs."""
         fk = robot._fk_tables
         if fk is None:
             return KinematicState.joints(robot, q)

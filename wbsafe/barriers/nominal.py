@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,6 +39,15 @@ class NominalBarrier(Barrier):
         c, d = self._nominal_rows(geom, st, self._safety_distance(geom, st))
         return self._linear_batch(c, d)
 
+    #: whether :meth:`row_arrays` may use the compiled rows: False for a subclass that
+    #: changes ``_safety_distance`` without saying how the kernel reproduces it
+    _compiled_rows: ClassVar[bool] = True
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "_safety_distance" in cls.__dict__ and "_inflation_kappa" not in cls.__dict__:
+            cls._compiled_rows = False
+
     @property
     def _inflation_kappa(self) -> float:
         """Factor of the covariance inflation ``kappa sqrt(tr Sigma_xixi)`` of the safety
@@ -48,7 +57,10 @@ class NominalBarrier(Barrier):
     def row_arrays(self, p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], d_s: FloatArray,
                    means: FloatArray, covs: FloatArray) -> RowArrays:
         """The rows of :meth:`constraints_from_arrays` in one compiled pass
-        (:func:`~wbsafe.barriers._kernels.nominal_rows`, tested equal)."""
+        (:func:`~wbsafe.barriers._kernels.nominal_rows`, tested equal); the array path
+        for subclasses with their own safety distance."""
+        if not self._compiled_rows:
+            return super().row_arrays(p, J, obstacle, d_s, means, covs)
         A, b, c, d = nominal_rows(p, J, obstacle, d_s, means, covs, self.alpha, self.margin, self._inflation_kappa)
         return A, b, c, d, False
 
