@@ -358,6 +358,11 @@ class _StepArrays(NamedTuple):
     capsule_links: list[str]
     times: tuple[float, float, float, float]  # perf_counter at start, after kinematics, geometry, assembly
 
+    def part_timings(self) -> dict[str, float]:
+        """Seconds spent in ``kinematics``, ``geometry`` and ``assembly``."""
+        t0, t1, t2, t3 = self.times
+        return {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}
+
 
 def _filter_problem(st: _StepArrays) -> FilterProblem:
     """The :class:`FilterProblem` of a step's arrays; its objects are built without
@@ -367,12 +372,11 @@ def _filter_problem(st: _StepArrays) -> FilterProblem:
     cA, cb, cc, cd = st.cone_rows
     problem = assemble(ConicProblem, P=st.P, q=st.q_cost, lb=st.lb, ub=st.ub, G=st.G, h=st.h, A=cA, b=cb, c=cc,
                        d=cd, has_cones=cone_part)  # has_cones is a cached property, known here
-    t0, t1, t2, t3 = st.times
     return assemble(FilterProblem, q=st.q, u_nom=st.u_nom, W=st.W, lb=st.lb, ub=st.ub, pairs=pairs,
                     obstacle_constraints=ConstraintBatch.trusted(A, b, c, d, has_cone_part=cone_part),
                     self_pairs=sp, self_G=st.self_G, self_h=st.self_h, problem=problem,
                     capsule_links=st.capsule_links,
-                    timings={"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}, means=st.means,
+                    timings=st.part_timings(), means=st.means,
                     covs=st.covs)
 
 
@@ -758,8 +762,8 @@ class SafetyFilter:
         if len(jj):
             rows = self.barrier.row_arrays(p, J, jj, d_s, means, covs)
         else:
-            nv = robot.nv
-            rows = (np.zeros((0, 0, nv)), np.zeros((0, 0)), np.zeros((0, nv)), np.zeros(0), False)
+            e = ConstraintBatch.empty(robot.nv)
+            rows = (e.A, e.b, e.c, e.d, False)
         if self._weights is None:
             # fresh arrays into the kernels: numba compiles a variant per read-only input,
             # and a backend may not expect shared ones
@@ -796,15 +800,14 @@ class SafetyFilter:
         t_solve = time.perf_counter()
         u, status, solver, iters, slack, blend, fp = self._solve_step(st)
         t_end = time.perf_counter()
-        t0, t1, t2, t3 = st.times
-        timings = {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2, "solve": t_end - t_solve,
-                   "total": t_end - t_start}
-        if fp is None:  # the problem's objects are built when first asked for (FilterResult.problem)
-            return assemble(FilterResult, u=u, status=status, solver=solver, slack=slack,
-                            nominal_valid=st.nominal_valid, iterations=iters, timings=timings, blend=blend,
-                            step_arrays=st)
-        return assemble(FilterResult, u=u, status=status, solver=solver, slack=slack, nominal_valid=st.nominal_valid,
-                        iterations=iters, timings=timings, blend=blend, step_arrays=st, problem=fp)
+        timings = st.part_timings()
+        timings["solve"] = t_end - t_solve
+        timings["total"] = t_end - t_start
+        res = assemble(FilterResult, u=u, status=status, solver=solver, slack=slack, nominal_valid=st.nominal_valid,
+                       iterations=iters, timings=timings, blend=blend, step_arrays=st)
+        if fp is not None:  # built already (relaxed steps); else FilterResult.problem builds it when read
+            res.__dict__["problem"] = fp
+        return res
 
     def _solve_step(self, st: _StepArrays) -> tuple[FloatArray, FilterStatus, str, int, FloatArray, float,
                                                     FilterProblem | None]:

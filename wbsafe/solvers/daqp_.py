@@ -53,7 +53,7 @@ def solve_qp_daqp(
     bupper = np.concatenate((ub, h))
     blower = np.concatenate((lb, np.full(r, -_INF)))
     sense = np.zeros(n + r, dtype=np.intc)  # DAQP's C int flags (np.intc is ctypes.c_int)
-    # DAQP's typed memoryviews need writable buffers (the filter's P is a shared, read-only array)
+    # DAQP's typed memoryviews need writable buffers (a caller's arrays may be read-only)
     x, _, exitflag, info = daqp.solve(_writable(P), _writable(q), _writable(G), bupper, blower, sense)
     found = exitflag >= 1
     status = _STATUS.get(int(exitflag), f"exitflag {exitflag}")
