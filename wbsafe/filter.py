@@ -210,6 +210,22 @@ def _nonfinite_flags(q: FloatArray, u: FloatArray) -> int:
 
 
 @njit(cache=True)
+def _diag_offsets(P: int, S: int, nv: int) -> tuple[int, int, int, int, int, int, int, int, int]:
+    """Where each diagnostic field of P obstacle pairs and S self pairs lies in the float
+    buffer of :func:`_pairs_rows_bounds` (the one definition of its layout): the starts of
+    distance (P), normal (P, 3), radius_link (P), self distance (S), p1, p2, normal (S, 3
+    each), gradient (S, nv), and the total length."""
+    o_n = P
+    o_r = 4 * P
+    o_sd = 5 * P
+    o_p1 = o_sd + S
+    o_p2 = o_p1 + 3 * S
+    o_sn = o_p2 + 3 * S
+    o_g = o_sn + 3 * S
+    return 0, o_n, o_r, o_sd, o_p1, o_p2, o_sn, o_g, o_g + nv * S
+
+
+@njit(cache=True)
 def _pairs_rows_bounds(
     oMi: FloatArray, J_world: FloatArray, centres: FloatArray, radii: FloatArray, q: FloatArray,
     cap_joint: NDArray[np.int64], cap_ends: FloatArray, cap_radius: FloatArray, cap_movable: NDArray[np.bool_],
@@ -226,7 +242,8 @@ def _pairs_rows_bounds(
     Returns ``(obstacle, p, d_s, J, self_G (s, nv), self_h (s,), lb, ub, int_diag,
     float_diag)``: the arrays the step uses, then the pairs' other fields packed in two
     buffers (each returned array costs a fraction of a microsecond; these are read only
-    when the pairs are asked for, see :func:`_unpack_pairs`).
+    when the pairs are asked for, see :func:`_unpack_pairs`): ``int_diag`` = capsule (P),
+    then the self pairs (S, 2) flattened; ``float_diag`` laid out by :func:`_diag_offsets`.
     """
     obs, slf = step_pair_arrays(oMi, cap_joint, cap_ends, cap_radius, cap_movable, centres, radii, max_distance,
                                 self_pairs, cap_reach, self_max_distance, J_world, cap_support)
@@ -235,27 +252,23 @@ def _pairs_rows_bounds(
     P = jj.shape[0]
     S = s_dist.shape[0]
     nv = J.shape[2]
+    o_d, o_n, o_r, o_sd, o_p1, o_p2, o_sn, o_g, total = _diag_offsets(P, S, nv)
     int_diag = np.empty(P + 2 * S, dtype=np.int64)
     int_diag[:P] = kk
-    float_diag = np.empty(5 * P + (10 + nv) * S)
-    float_diag[:P] = dist
-    float_diag[P:4 * P] = n.ravel()
-    float_diag[4 * P:5 * P] = r_link
-    o = 5 * P
-    for i in range(S):
-        int_diag[P + 2 * i] = pairs[i, 0]
-        int_diag[P + 2 * i + 1] = pairs[i, 1]
-        float_diag[o + i] = s_dist[i]
-        for a in range(3):
-            float_diag[o + S + 3 * i + a] = p1[i, a]
-            float_diag[o + 4 * S + 3 * i + a] = p2[i, a]
-            float_diag[o + 7 * S + 3 * i + a] = s_n[i, a]
-        for j in range(nv):
-            float_diag[o + 10 * S + nv * i + j] = grad[i, j]
+    int_diag[P:] = pairs.ravel()
+    f = np.empty(total)
+    f[o_d:o_n] = dist
+    f[o_n:o_r] = n.ravel()
+    f[o_r:o_sd] = r_link
+    f[o_sd:o_p1] = s_dist
+    f[o_p1:o_p2] = p1.ravel()
+    f[o_p2:o_sn] = p2.ravel()
+    f[o_sn:o_g] = s_n.ravel()
+    f[o_g:total] = grad.ravel()
     self_G = -grad
     self_h = self_alpha * (s_dist - self_margin)
     lb, ub = _box_bounds(vmax, lim_iq, lim_iv, lim_lo, lim_hi, q, limit_alpha)
-    return jj, p, d_s, J, self_G, self_h, lb, ub, int_diag, float_diag
+    return jj, p, d_s, J, self_G, self_h, lb, ub, int_diag, f
 
 
 def _unpack_pairs(obstacle: NDArray[np.int64], p: FloatArray, d_s: FloatArray, J: FloatArray,
@@ -264,12 +277,11 @@ def _unpack_pairs(obstacle: NDArray[np.int64], p: FloatArray, d_s: FloatArray, J
     output (the packed fields as views of its buffers)."""
     P, nv = J.shape[0], J.shape[2]
     S = (int_diag.shape[0] - P) // 2
-    o = 5 * P
+    o_d, o_n, o_r, o_sd, o_p1, o_p2, o_sn, o_g, total = _diag_offsets(P, S, nv)
     f = float_diag
-    obs = (int_diag[:P], obstacle, f[:P], p, f[P:4 * P].reshape(P, 3), d_s, f[4 * P:o], J)
-    slf = (int_diag[P:].reshape(S, 2), f[o:o + S], f[o + S:o + 4 * S].reshape(S, 3),
-           f[o + 4 * S:o + 7 * S].reshape(S, 3), f[o + 7 * S:o + 10 * S].reshape(S, 3),
-           f[o + 10 * S:o + (10 + nv) * S].reshape(S, nv))
+    obs = (int_diag[:P], obstacle, f[o_d:o_n], p, f[o_n:o_r].reshape(P, 3), d_s, f[o_r:o_sd], J)
+    slf = (int_diag[P:].reshape(S, 2), f[o_sd:o_p1], f[o_p1:o_p2].reshape(S, 3), f[o_p2:o_sn].reshape(S, 3),
+           f[o_sn:o_g].reshape(S, 3), f[o_g:total].reshape(S, nv))
     return pairs_from_fields(obs, slf)
 
 
