@@ -399,33 +399,27 @@ def test_cli_inspect_runs():
     assert bad.returncode == 2 and "unknown robot 'marvin'" in bad.stderr
 
 
-def test_step_pairs_equal_the_separate_pair_calls(robot, rng):
-    """The filter's fused geometry call gives the pairs of ``obstacle_pairs`` (movable capsules)
-    and ``self_pairs``, field by field, with centres read from wider (m, 6) rows."""
+def test_filter_pairs_equal_the_separate_pair_calls(robot, rng):
+    """The filter's fused geometry call (compiled Jacobian, packed fields) gives the pairs
+    of ``obstacle_pairs`` (movable capsules) and ``self_pairs``, field by field, with
+    centres read from wider (m, 6) rows."""
     n_self = 0
     for k in range(8):
         q = robot.random_configuration(rng) if k < 7 else _folded(robot)
         st = robot.kinematics(q)
         means = np.hstack([rng.uniform(-0.6, 0.6, size=(6, 3)) + np.array([0.0, 0.0, 0.4]), rng.normal(size=(6, 3))])
         radii = rng.uniform(0.02, 0.1, size=6)
-        J_world, oMi = KinematicState.joints(robot, st.q, copy=False)
-        pairs, sp = KinematicState.step_pairs(robot, J_world, oMi, np.ascontiguousarray(means), radii, 0.3, 0.1)
         ref = st.obstacle_pairs(means[:, :3], radii, max_distance=0.3, include_fixed=False)
         ref_self = st.self_pairs(max_distance=0.1)
-        assert len(pairs) == len(ref) and len(ref) > 0
-        for f in ("capsule", "obstacle", "distance", "p", "normal", "d_s", "radius_link", "J"):
-            np.testing.assert_array_equal(getattr(pairs, f), getattr(ref, f), err_msg=f)
-        for f in ("pair", "distance", "p1", "p2", "normal", "gradient"):
-            np.testing.assert_array_equal(getattr(sp, f), getattr(ref_self, f), err_msg=f)
-        # the safety filter's step (compiled Jacobian, packed fields) gives the same pairs
         obstacles = [Obstacle(m, 1e-4 * np.eye(6), r) for m, r in zip(means, radii, strict=True)]
         fp = SafetyFilter(robot, influence_distance=0.3, self_influence_distance=0.1).build(q, np.zeros(robot.nv),
                                                                                             obstacles)
+        assert len(fp.pairs) == len(ref) and len(ref) > 0
         for f in ("capsule", "obstacle", "distance", "p", "normal", "d_s", "radius_link", "J"):
             np.testing.assert_allclose(getattr(fp.pairs, f), getattr(ref, f), rtol=0, atol=1e-12, err_msg=f)
         for f in ("pair", "distance", "p1", "p2", "normal", "gradient"):
             np.testing.assert_allclose(getattr(fp.self_pairs, f), getattr(ref_self, f), rtol=0, atol=1e-12, err_msg=f)
-        assert len(ref_self) == len(fp.self_h)
+        assert len(ref_self) == len(fp.self_h) == len(fp.self_pairs)
         n_self += len(ref_self)
     assert n_self > 0  # the self-pair fields were compared, not only empty arrays
 

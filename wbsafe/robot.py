@@ -42,11 +42,9 @@ from wbsafe.geometry import (
     joint_kinematics,
     joint_placements,
     obstacle_pair_arrays,
-    pairs_from_fields,
     point_jacobians,
     segment_pairs,
     self_pair_arrays,
-    step_pair_arrays,
 )
 from wbsafe.robot_spec import (
     CapsuleOverride,
@@ -653,19 +651,15 @@ class KinematicState:
         self.a, self.b = capsule_endpoints(oMi, robot._cap_joint, robot._cap_ends_joint)
 
     @staticmethod
-    def joints(robot: Robot, q: FloatArray, copy: bool = True) -> tuple[FloatArray, FloatArray]:
+    def joints(robot: Robot, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """World Jacobian ``J_world`` (6, nv) of all joints and the joint placements ``oMi``
         (nj, 4, 4) at ``q`` (one Pinocchio call, then compiled forward kinematics); it
-        leaves ``robot.data`` updated at ``q``.
-
-        ``copy=False`` returns ``J_world`` as a view of ``robot.data``, valid until the
-        robot's next kinematics call.
-        """
+        leaves ``robot.data`` updated at ``q``."""
         model, data = robot.model, robot.data
         pin.computeJointJacobians(model, data, q)
         fk = robot._fk_tables
         oMi = joint_placements(q, *fk) if fk is not None else np.array(data.oMi)
-        return (np.array(data.J) if copy else data.J), oMi
+        return np.array(data.J), oMi
 
     @staticmethod
     def joints_compiled(robot: Robot, q: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -678,21 +672,6 @@ class KinematicState:
             return KinematicState.joints(robot, q)
         oMi, J = joint_kinematics(q, *fk, robot._fk_idx_v, robot.nv)
         return J, oMi
-
-    @staticmethod
-    def step_pairs(robot: Robot, J_world: FloatArray, oMi: FloatArray, centres: FloatArray, radii: FloatArray,
-                   max_distance: float, self_max_distance: float) -> tuple[ObstaclePairs, SelfPairs]:
-        """:meth:`obstacle_pairs` of the movable capsules and :meth:`self_pairs` at the
-        configuration of :meth:`joints`' output, all geometry in one compiled call
-        (:func:`wbsafe.geometry.step_pair_arrays`). Inputs are not checked: C-contiguous
-        float64 ``centres`` (m, >= 3; the filter passes the (m, 6) belief means) and
-        ``radii`` (m,), finite."""
-        obs, slf = step_pair_arrays(
-            oMi, robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius, robot._cap_movable, centres, radii,
-            max_distance, robot.self_collision_pairs, robot._cap_reach, self_max_distance, J_world,
-            robot._cap_support,
-        )
-        return pairs_from_fields(obs, slf)
 
     def ee_placement(self) -> pin.SE3:
         """World placement of the end-effector frame."""
