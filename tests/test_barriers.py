@@ -366,28 +366,6 @@ def test_per_step_path_equals_the_belief_path(name: str, prm: dict[str, Any]) ->
         np.testing.assert_allclose(fast0.d, ref0.d, rtol=1e-12, atol=1e-14)
 
 
-def test_subclass_with_its_own_safety_distance_keeps_its_rows() -> None:
-    """A NominalBarrier subclass that changes the safety distance (without telling the
-    compiled rows how) gets its own rows on the filter's path too."""
-    from wbsafe.barriers.nominal import NominalBarrier
-
-    class Wider(NominalBarrier):
-        def _safety_distance(self, geom, st):
-            return geom.d_s + 0.2
-
-    rng = np.random.default_rng(3)
-    P = 6
-    geom = PairGeometry(rng.normal(size=(P, 3)), rng.normal(size=(P, 3, NV)), rng.uniform(0.05, 0.2, P),
-                        rng.integers(0, 2, P))
-    means, covs = rng.normal(size=(2, 6)), np.zeros((2, 6, 6))
-    b = Wider()
-    rows = b.row_arrays(geom.p, geom.J, geom.obstacle, geom.d_s, means, covs)
-    ref = b.constraints_from_arrays(geom, means, covs)
-    np.testing.assert_allclose(rows[3], ref.d, rtol=1e-12, atol=1e-14)
-    plain = NominalBarrier().row_arrays(geom.p, geom.J, geom.obstacle, geom.d_s, means, covs)
-    assert np.all(rows[3] < plain[3])  # the wider distance is in force
-
-
 # ---------------------------------------------------------------- formulas
 
 

@@ -18,12 +18,28 @@ FloatArray = NDArray[np.float64]
 
 
 @njit(cache=True)
+def _nominal_row(p: FloatArray, J: FloatArray, means: FloatArray, i: int, o: int, alpha: float,
+                 c: FloatArray) -> tuple[float, float]:
+    """Pair ``i`` with obstacle ``o``: writes ``c[i] = 2 J_i^T delta`` (``delta = p_i -
+    mu_xi``) and returns ``core = -2 delta^T mu_v + alpha ||delta||^2`` and ``||delta||``
+    (the nominal row's ``d`` is ``core - alpha r^2`` for the safety distance ``r``). The
+    one compiled form of the nominal row, shared by every barrier's kernel."""
+    dx = p[i, 0] - means[o, 0]
+    dy = p[i, 1] - means[o, 1]
+    dz = p[i, 2] - means[o, 2]
+    d2 = dx * dx + dy * dy + dz * dz
+    dm = dx * means[o, 3] + dy * means[o, 4] + dz * means[o, 5]
+    for j in range(J.shape[2]):
+        c[i, j] = 2.0 * (dx * J[i, 0, j] + dy * J[i, 1, j] + dz * J[i, 2, j])
+    return -2.0 * dm + alpha * d2, np.sqrt(d2)
+
+
+@njit(cache=True)
 def pair_basics(
     p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], means: FloatArray, alpha: float
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Per pair: ``delta = p - mu_xi``, ``mu_v``, ``c = 2 J^T delta``, ``||delta||`` and
-    ``core = -2 delta^T mu_v + alpha ||delta||^2`` (the nominal row's ``d`` is
-    ``core - alpha d^2``).
+    ``core = -2 delta^T mu_v + alpha ||delta||^2`` (:func:`_nominal_row`).
     """
     P = p.shape[0]
     nv = J.shape[2]
@@ -34,18 +50,10 @@ def pair_basics(
     core = np.empty(P)
     for i in range(P):
         o = obstacle[i]
-        d2 = 0.0
-        dm = 0.0
         for k in range(3):
-            dk = p[i, k] - means[o, k]
-            delta[i, k] = dk
+            delta[i, k] = p[i, k] - means[o, k]
             mu_v[i, k] = means[o, 3 + k]
-            d2 += dk * dk
-            dm += dk * means[o, 3 + k]
-        for j in range(nv):
-            c[i, j] = 2.0 * (delta[i, 0] * J[i, 0, j] + delta[i, 1] * J[i, 1, j] + delta[i, 2] * J[i, 2, j])
-        dist[i] = np.sqrt(d2)
-        core[i] = -2.0 * dm + alpha * d2
+        core[i], dist[i] = _nominal_row(p, J, means, i, o, alpha, c)
     return delta, mu_v, c, dist, core
 
 
@@ -72,15 +80,9 @@ def nominal_rows(
     d = np.empty(P)
     for i in range(P):
         o = obstacle[i]
-        dx = p[i, 0] - means[o, 0]
-        dy = p[i, 1] - means[o, 1]
-        dz = p[i, 2] - means[o, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        dm = dx * means[o, 3] + dy * means[o, 4] + dz * means[o, 5]
-        for j in range(nv):
-            c[i, j] = 2.0 * (dx * J[i, 0, j] + dy * J[i, 1, j] + dz * J[i, 2, j])
+        core, _ = _nominal_row(p, J, means, i, o, alpha, c)
         r = d_s[i] + margin + infl[o]
-        d[i] = -2.0 * dm + alpha * d2 - alpha * r * r
+        d[i] = core - alpha * r * r
     return np.zeros((P, 0, nv)), np.zeros((P, 0)), c, d
 
 
@@ -151,23 +153,13 @@ def tight_rows(
     for i in range(P):
         o = obstacle[i]
         any_cone = any_cone or C_xi[o] != 0.0
-        d2 = 0.0
-        dm = 0.0
         for k in range(3):
-            dk = p[i, k] - means[o, k]
-            d2 += dk * dk
-            dm += dk * means[o, 3 + k]
-            b[i, k] = C_xi[o] * (alpha * dk - means[o, 3 + k])
+            b[i, k] = C_xi[o] * (alpha * (p[i, k] - means[o, k]) - means[o, 3 + k])
             for j in range(nv):
                 A[i, k, j] = C_xi[o] * J[i, k, j]
-        for j in range(nv):
-            acc = 0.0
-            for k in range(3):
-                acc += (p[i, k] - means[o, k]) * J[i, k, j]
-            c[i, j] = 2.0 * acc
-        dist = np.sqrt(d2)
+        core, dist = _nominal_row(p, J, means, i, o, alpha, c)
         ds = d_s[i] + margin
-        d_nom = -2.0 * dm + alpha * d2 - alpha * ds * ds
+        d_nom = core - alpha * ds * ds
         if joint:
             b[i, 3] = C_xi[o] * dist
             d[i] = d_nom - T[o]

@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from wbsafe.barriers.base import FloatArray, PairGeometry, PairStates, check_param
+from wbsafe.barriers.base import check_param
 from wbsafe.barriers.nominal import NominalBarrier
 from wbsafe.estimation import Belief
 
@@ -42,12 +42,6 @@ class DrRadiusBarrier(NominalBarrier):
     @property
     def _inflation_kappa(self) -> float:
         return self.kappa
-
-    def _safety_distance(self, geom: PairGeometry, st: PairStates) -> FloatArray:
-        # Once per obstacle, then gathered to the pairs.
-        tr_xx = np.trace(st.covs[:, :3, :3], axis1=1, axis2=2)
-        r_xi = self.kappa * np.sqrt(np.maximum(tr_xx, 0.0))
-        return geom.d_s + self.margin + r_xi[geom.obstacle]
 
     def effective_radius(self, d_s: float, belief: Belief) -> float:
         """``d_s + margin + kappa sqrt(tr Sigma_xixi)`` [m]."""

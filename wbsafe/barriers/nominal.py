@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,36 +31,31 @@ class NominalBarrier(Barrier):
 
     name: ClassVar[str] = "nominal"
 
+    @property
+    def _inflation_kappa(self) -> float:
+        """Factor ``kappa`` of the safety distance's covariance inflation
+        ``kappa sqrt(tr Sigma_xixi)``: 0 here, dr-radius's ``kappa``. The one hook of this
+        family: the array rows (:meth:`_build`) and the compiled ones (:meth:`row_arrays`)
+        both read it."""
+        return 0.0
+
     def _safety_distance(self, geom: PairGeometry, st: PairStates) -> FloatArray:
-        """Safety distance of each pair [m], (P,)."""
-        return geom.d_s + self.margin
+        """Safety distance of each pair [m], (P,): ``d_s + margin + kappa sqrt(tr Sigma_xixi)``."""
+        kappa = self._inflation_kappa
+        if kappa == 0.0:
+            return geom.d_s + self.margin
+        # once per obstacle, then gathered to the pairs
+        tr_xx = np.trace(st.covs[:, :3, :3], axis1=1, axis2=2)
+        return geom.d_s + self.margin + (kappa * np.sqrt(np.maximum(tr_xx, 0.0)))[geom.obstacle]
 
     def _build(self, geom: PairGeometry, st: PairStates) -> ConstraintBatch:
         c, d = self._nominal_rows(geom, st, self._safety_distance(geom, st))
         return self._linear_batch(c, d)
 
-    #: whether :meth:`row_arrays` may use the compiled rows: False for a subclass that
-    #: changes ``_safety_distance`` without saying how the kernel reproduces it
-    _compiled_rows: ClassVar[bool] = True
-
-    def __init_subclass__(cls, **kwargs: Any) -> None:
-        super().__init_subclass__(**kwargs)
-        if "_safety_distance" in cls.__dict__ and "_inflation_kappa" not in cls.__dict__:
-            cls._compiled_rows = False
-
-    @property
-    def _inflation_kappa(self) -> float:
-        """Factor of the covariance inflation ``kappa sqrt(tr Sigma_xixi)`` of the safety
-        distance in the compiled rows (:meth:`row_arrays`): none here, dr-radius's ``kappa``."""
-        return 0.0
-
     def row_arrays(self, p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], d_s: FloatArray,
                    means: FloatArray, covs: FloatArray) -> RowArrays:
         """The rows of :meth:`constraints_from_arrays` in one compiled pass
-        (:func:`~wbsafe.barriers._kernels.nominal_rows`, tested equal); the array path
-        for subclasses with their own safety distance."""
-        if not self._compiled_rows:
-            return super().row_arrays(p, J, obstacle, d_s, means, covs)
+        (:func:`~wbsafe.barriers._kernels.nominal_rows`, tested equal)."""
         A, b, c, d = nominal_rows(p, J, obstacle, d_s, means, covs, self.alpha, self.margin, self._inflation_kappa)
         return A, b, c, d, False
 
