@@ -17,7 +17,7 @@ from wbsafe.ambiguity import surrogate_kernel
 FloatArray = NDArray[np.float64]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # inlined: called once per pair
 def _nominal_row(p: FloatArray, J: FloatArray, means: FloatArray, i: int, o: int, alpha: float,
                  c: FloatArray) -> tuple[float, float]:
     """Pair ``i`` with obstacle ``o``: writes ``c[i] = 2 J_i^T delta`` (``delta = p_i -
