@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 from scipy.stats import chi2
 
 from wbsafe.estimation import (
+    DEFAULT_ACCEL_PSD,
     Belief,
     ObstacleTracker,
     ObstacleTrackerBank,
     TrackStatus,
+    continuous_white_noise_Q,
     white_noise_acceleration_Q,
 )
 from wbsafe.exceptions import (
@@ -81,7 +84,102 @@ def test_white_noise_acceleration_Q_formula() -> None:
     assert not np.any(off)  # axes independent
     t = ObstacleTracker(dt, 0.01, accel_std=s)
     np.testing.assert_array_equal(t.Q, Q)
-    np.testing.assert_array_equal(ObstacleTracker(dt, 0.01).Q, white_noise_acceleration_Q(dt, 1.0))
+    # without a process noise the continuous model with the default spectral density
+    np.testing.assert_array_equal(ObstacleTracker(dt, 0.01).Q, continuous_white_noise_Q(dt, DEFAULT_ACCEL_PSD))
+
+
+def test_continuous_white_noise_Q_formula_and_composition() -> None:
+    tau, q = 0.1, 2.0
+    Q = continuous_white_noise_Q(tau, q)
+    for axis in range(3):
+        i, j = axis, axis + 3
+        assert Q[i, i] == pytest.approx(q * tau**3 / 3)
+        assert Q[i, j] == Q[j, i] == pytest.approx(q * tau**2 / 2)
+        assert Q[j, j] == pytest.approx(q * tau)
+    # two predictions over tau/2 equal one over tau: F Q(tau/2) F^T + Q(tau/2) = Q(tau)
+    F = np.block([[np.eye(3), tau / 2 * np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
+    half = continuous_white_noise_Q(tau / 2, q)
+    np.testing.assert_allclose(F @ half @ F.T + half, Q, rtol=1e-12, atol=0)
+    # the discrete model does not compose (the reason it is not the default)
+    Fd, hd = F, white_noise_acceleration_Q(tau / 2, 1.0)
+    assert not np.allclose(Fd @ hd @ Fd.T + hd, white_noise_acceleration_Q(tau, 1.0), rtol=1e-3)
+
+
+def _run_readings(readings: np.ndarray, dt: float, between: int, **kw: Any) -> np.ndarray:
+    """Covariances right after each reading; ``between`` calls without a reading in between."""
+    t = ObstacleTracker(dt, 0.05, **kw)
+    out = []
+    for y in readings:
+        if t.initialised:
+            for _ in range(between):
+                t.update(None)
+        out.append(np.array(t.update(y).cov))
+    return np.array(out)
+
+
+@pytest.mark.parametrize(
+    ("model", "consistent"),
+    [({"accel_psd": 0.3}, True), ({"accel_psd": 0.3, "predict": "on-reading"}, True), ({"accel_std": 0.5}, False)],
+)
+def test_belief_at_a_reading_does_not_depend_on_the_prediction_rate(model: dict, consistent: bool) -> None:
+    """The same 48 Hz readings, predicted at 48 Hz and at 240 Hz: equal covariances at the
+    reading instants with the continuous model; the discrete model (the mutant) differs."""
+    readings = np.random.default_rng(4).normal(scale=0.05, size=(60, 3)) + [0.5, 0.1, 0.3]
+    at_48 = _run_readings(readings, 1 / 48, 0, **{k: v for k, v in model.items() if k != "predict"})
+    at_240 = _run_readings(readings, 1 / 240, 4, **model)
+    rel = np.max(np.abs(at_240 - at_48)) / np.max(np.abs(at_48))
+    if consistent:
+        assert rel <= 1e-9
+    else:
+        assert rel > 1e-4
+
+
+def test_on_reading_prediction_holds_and_matches_the_released_filter() -> None:
+    """predict='on-reading', Q per update, prior N(0, I6): the paper's released filter, step
+    by step (predict then update at every reading, nothing in between)."""
+    dt_kf, sigma = 5 / 240, 0.05
+    readings = np.random.default_rng(5).normal(scale=sigma, size=(200, 3)) + [0.53, 0.0, 0.26]
+    t = ObstacleTracker(1 / 240, sigma, Q=0.015**2 * np.eye(6), predict="on-reading", init="prior",
+                        init_pos_std=1.0, init_vel_std=1.0, reject_repeats=False)
+    # the released filter, written out
+    x, P = np.zeros(6), np.eye(6)
+    F = np.eye(6)
+    F[:3, 3:] = dt_kf * np.eye(3)
+    H = np.hstack([np.eye(3), np.zeros((3, 3))])
+    for n, y in enumerate(readings):
+        if n:  # the released filter also predicts before its first reading; see the docstring of init
+            x, P = F @ x, F @ P @ F.T + 0.015**2 * np.eye(6)
+        S = H @ P @ H.T + sigma**2 * np.eye(3)
+        K = P @ H.T @ np.linalg.inv(S)
+        x, P = x + K @ (y - H @ x), P - K @ H @ P
+        if n:
+            for _ in range(4):
+                held = t.update(None)
+                assert t.last_status is TrackStatus.HELD
+            np.testing.assert_array_equal(held.mean, prev.mean)  # held, not predicted
+        b = t.update(y)
+        np.testing.assert_allclose(b.mean, x, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(b.cov, P, rtol=1e-7, atol=1e-12)
+        prev = b
+    assert math.sqrt(np.trace(b.cov_vel)) == pytest.approx(0.19, abs=0.01)  # steady state at 48 Hz
+
+
+def test_tracker_init_options() -> None:
+    t = ObstacleTracker(0.1, 0.02, init_pos_std=0.3, init_vel_std=0.5)
+    b = t.update([1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(b.mean, [1, 2, 3, 0, 0, 0])
+    np.testing.assert_allclose(np.diag(b.cov), [0.09] * 3 + [0.25] * 3)
+    p = ObstacleTracker(0.1, 0.02, init="prior", init_pos_std=1.0)
+    bp = p.update([1.0, 2.0, 3.0])
+    gain = 1.0 / (1.0 + 0.02**2)  # prior N(0, 1) fused with the reading
+    np.testing.assert_allclose(bp.position, gain * np.array([1.0, 2.0, 3.0]))
+    np.testing.assert_allclose(np.diag(bp.cov_pos), [gain * 0.02**2] * 3)
+    with pytest.raises(ParameterError, match=r"predict must be one of \['every-step', 'on-reading'\]"):
+        ObstacleTracker(0.1, 0.02, predict="sometimes")
+    with pytest.raises(ParameterError, match="init must be one of"):
+        ObstacleTracker(0.1, 0.02, init="zero")
+    with pytest.raises(ParameterError, match="give at most one of accel_std, Q and accel_psd"):
+        ObstacleTracker(0.1, 0.02, accel_psd=1.0, Q=np.eye(6))
 
 
 @pytest.mark.parametrize(
@@ -100,7 +198,7 @@ def test_white_noise_acceleration_Q_formula() -> None:
         ({"dt": 0.1, "meas_std": 0.01, "gate_prob": 0.0}, r"gate_prob must be in \(0, 1\]"),
         (
             {"dt": 0.1, "meas_std": 0.01, "accel_std": 1.0, "Q": np.eye(6)},
-            "give either accel_std or Q, not both",
+            "give at most one of accel_std, Q and accel_psd; got accel_std and Q",
         ),
     ],
 )

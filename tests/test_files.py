@@ -50,11 +50,11 @@ def test_result_folder_that_is_a_file_is_named(tmp_path: Path) -> None:
     f = tmp_path / "out"
     f.write_text("not a folder")
     with pytest.raises(ConfigError, match=r"out: cannot create the sweep folder"):
-        run_sweep(SweepSpec("s", ("nominal",), (0.1,), 1), f, fn=sweep_fakes.fake_task, progress=False)
+        run_sweep(SweepSpec("s", ("nominal",), (0.1,), 1, seed_key="s"), f, fn=sweep_fakes.fake_task, progress=False)
 
 
 def test_unreadable_rows_file_is_named_and_never_overwritten(tmp_path: Path) -> None:
-    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.1,), 4)
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.1,), 4, seed_key="s")
     run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False, max_tasks=5)
     rows_file = tmp_path / ROWS_FILE
     before = rows_file.read_bytes()

@@ -26,7 +26,7 @@ def _strip(rows):
 
 
 def test_seeds_are_stable_and_shared_across_methods():
-    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 3, {"kappa": (0.5, 1.0)})
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 3, {"kappa": (0.5, 1.0)}, seed_key="s")
     tasks = spec.tasks()
     assert len(tasks) == 2 * 2 * 3 * 2
     assert len({t.key for t in tasks}) == len(tasks)
@@ -37,23 +37,32 @@ def test_seeds_are_stable_and_shared_across_methods():
     assert by[("nominal", 0.01, (("kappa", 0.5),), 1)] != by[("nominal", 0.01, (("kappa", 0.5),), 2)]
     assert stable_seed("s", 0.01, 1) == by[("nominal", 0.01, (("kappa", 0.5),), 1)]
     # the same in another interpreter (no per-process hash randomisation)
-    other = subprocess.run([sys.executable, "-c", "from wbsafe.experiments.sweep import stable_seed;"
-                            "print(stable_seed('s', 0.01, 1))"], capture_output=True, text=True, check=True)
+    other = subprocess.run(
+        [sys.executable, "-c", "from wbsafe.experiments.sweep import stable_seed;print(stable_seed('s', 0.01, 1))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert int(other.stdout) == stable_seed("s", 0.01, 1)
     assert 0 <= stable_seed("s", 0.01, 1) < 2**63
 
 
 def test_spec_validation():
     with pytest.raises(ParameterError, match="trials must be >= 1, got 0"):
-        SweepSpec("s", ("nominal",), (0.1,), 0)
+        SweepSpec("s", ("nominal",), (0.1,), 0, seed_key="s")
     with pytest.raises(ParameterError, match=r"sigmas must be finite and >= 0 \[m\]"):
-        SweepSpec("s", ("nominal",), (-0.1,), 3)
+        SweepSpec("s", ("nominal",), (-0.1,), 3, seed_key="s")
     with pytest.raises(ParameterError, match="unknown executor 'dask'"):
-        run_sweep(SweepSpec("s", ("nominal",), (0.1,), 1), "/tmp/never", executor="dask", fn=sweep_fakes.fake_task)
+        run_sweep(
+            SweepSpec("s", ("nominal",), (0.1,), 1, seed_key="s"),
+            "/tmp/never",
+            executor="dask",
+            fn=sweep_fakes.fake_task,
+        )
 
 
 def test_sweep_streams_rows_and_resume_skips_done(tmp_path):
-    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 5)
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 5, seed_key="s")
     rows1 = run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False, max_tasks=7)
     assert len(rows1) == 7 and len(read_rows(tmp_path)) == 7
     rows2 = run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False)
@@ -65,7 +74,7 @@ def test_sweep_streams_rows_and_resume_skips_done(tmp_path):
 
 
 def test_torn_last_line_is_cut_and_corrupt_middle_line_is_reported(tmp_path):
-    spec = SweepSpec("s", ("nominal",), (0.1,), 4)
+    spec = SweepSpec("s", ("nominal",), (0.1,), 4, seed_key="s")
     run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False, max_tasks=2)
     path = tmp_path / ROWS_FILE
     with path.open("a") as fh:
@@ -81,14 +90,16 @@ def test_torn_last_line_is_cut_and_corrupt_middle_line_is_reported(tmp_path):
 
 
 def test_other_scenario_in_the_same_folder_is_refused(tmp_path):
-    run_sweep(SweepSpec("a", ("nominal",), (0.1,), 1), tmp_path, fn=sweep_fakes.fake_task, progress=False)
+    run_sweep(SweepSpec("a", ("nominal",), (0.1,), 1, seed_key="a"), tmp_path, fn=sweep_fakes.fake_task, progress=False)
     with pytest.raises(ConfigError, match="holds a sweep of scenario 'a'"):
-        run_sweep(SweepSpec("b", ("nominal",), (0.1,), 1), tmp_path, fn=sweep_fakes.fake_task, progress=False)
+        run_sweep(
+            SweepSpec("b", ("nominal",), (0.1,), 1, seed_key="b"), tmp_path, fn=sweep_fakes.fake_task, progress=False
+        )
 
 
 def test_scenario_overrides_keep_the_seeds_and_bind_the_folder(tmp_path):
-    plain = SweepSpec("s", ("nominal",), (0.1,), 3)
-    faulty = SweepSpec("s", ("nominal",), (0.1,), 3, overrides={"sensor.dropout_prob": 0.5})
+    plain = SweepSpec("s", ("nominal",), (0.1,), 3, seed_key="s")
+    faulty = SweepSpec("s", ("nominal",), (0.1,), 3, overrides={"sensor.dropout_prob": 0.5}, seed_key="s")
     # common random numbers: the faulty sweep meets the fault-free sweep's draws
     assert [t.seed for t in faulty.tasks()] == [t.seed for t in plain.tasks()]
     assert all(t.overrides == (("sensor.dropout_prob", 0.5),) for t in faulty.tasks())
@@ -104,7 +115,7 @@ def test_killed_sweep_resumes_without_losing_or_repeating_a_trial(tmp_path):
         sys.path.insert(0, {str(TESTS)!r})
         import sweep_fakes
         from wbsafe.experiments.sweep import SweepSpec, run_sweep
-        spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.05, 0.1), 20)
+        spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.05, 0.1), 20, seed_key="s")
         run_sweep(spec, {str(tmp_path)!r}, fn=sweep_fakes.fake_task, progress=False, workers=2)
     """)
     proc = subprocess.Popen([sys.executable, "-c", script], start_new_session=True)
@@ -118,7 +129,7 @@ def test_killed_sweep_resumes_without_losing_or_repeating_a_trial(tmp_path):
     proc.wait()
     n_before = len(read_rows(tmp_path))
     assert 15 <= n_before < 120
-    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.05, 0.1), 20)
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.05, 0.1), 20, seed_key="s")
     run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False)
     keys = [r["key"] for r in read_rows(tmp_path)]
     assert len(keys) == 120 and len(set(keys)) == 120
@@ -126,7 +137,7 @@ def test_killed_sweep_resumes_without_losing_or_repeating_a_trial(tmp_path):
 
 
 def test_local_pool_and_serial_give_identical_rows(tmp_path):
-    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 3)
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 3, seed_key="s")
     a = run_sweep(spec, tmp_path / "a", fn=sweep_fakes.fake_task, progress=False, workers=1)
     b = run_sweep(spec, tmp_path / "b", fn=sweep_fakes.fake_task, progress=False, workers=2)
     assert _strip(a) == _strip(b)
@@ -144,7 +155,7 @@ def test_wilson_interval_numbers():
 
 
 def test_summary_rates_sum_to_one_and_intervals_contain_them(tmp_path):
-    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 40, {"kappa": (0.5, 1.0)})
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 40, {"kappa": (0.5, 1.0)}, seed_key="s")
     rows = run_sweep(spec, tmp_path, fn=sweep_fakes.fake_task, progress=False, workers=2)
     cells = write_summary(rows, tmp_path, "fake")
     assert len(cells) == 2 * 2 * 2
@@ -167,8 +178,20 @@ def test_summary_rates_sum_to_one_and_intervals_contain_them(tmp_path):
 
 
 def test_summary_plots_cells_at_rate_one(tmp_path):
-    rows = [{"key": f"k{i}", "method": "nominal", "sigma": s, "cell_params": "{}", "outcome": "success",
-             "min_distance": 0.1, "time_to_goal": 1.0, "n_steps": 10} for i in range(71) for s in (0.01, 0.1)]
+    rows = [
+        {
+            "key": f"k{i}",
+            "method": "nominal",
+            "sigma": s,
+            "cell_params": "{}",
+            "outcome": "success",
+            "min_distance": 0.1,
+            "time_to_goal": 1.0,
+            "n_steps": 10,
+        }
+        for i in range(71)
+        for s in (0.01, 0.1)
+    ]
     for i, r in enumerate(rows):
         r["key"] = f"k{i}"
     cells = write_summary(rows, tmp_path)
@@ -181,11 +204,12 @@ def test_ray_executor_gives_the_same_rows_as_local_processes(tmp_path):
     # real trials end to end (the scenario, tracker, filter and simulator in each worker)
     real = SweepSpec("panda-crossing", ("none", "drcbf-tight"), (0.1,), 2)
     a_real = run_sweep(real, tmp_path / "local-real", progress=False, workers=2)
-    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 3)
+    spec = SweepSpec("s", ("nominal", "drcbf-tight"), (0.01, 0.1), 3, seed_key="s")
     a = run_sweep(spec, tmp_path / "local", fn=sweep_fakes.fake_task, progress=False, workers=2)
     # a local 2-CPU Ray instance whose workers can import the test's trial function
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": str(TESTS)}})
+    ray.init(
+        num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": str(TESTS)}}
+    )
     try:
         b_real = run_sweep(real, tmp_path / "ray-real", progress=False, workers=2, executor="ray")
         b = run_sweep(spec, tmp_path / "ray", fn=sweep_fakes.fake_task, progress=False, workers=2, executor="ray")
@@ -200,8 +224,18 @@ def test_ray_executor_gives_the_same_rows_as_local_processes(tmp_path):
 def test_cells_are_ordered_by_parameter_value_not_text():
     from wbsafe.experiments.summary import params_order, summarize
 
-    rows = [{"method": "fixed-margin", "sigma": 0.1, "cell_params": json.dumps({"margin": m}), "outcome": "success",
-             "time_to_goal": 1.0, "n_steps": 10, "min_distance": 0.1} for m in (0.15, 0.1, 0.02)]
+    rows = [
+        {
+            "method": "fixed-margin",
+            "sigma": 0.1,
+            "cell_params": json.dumps({"margin": m}),
+            "outcome": "success",
+            "time_to_goal": 1.0,
+            "n_steps": 10,
+            "min_distance": 0.1,
+        }
+        for m in (0.15, 0.1, 0.02)
+    ]
     assert [json.loads(c.params)["margin"] for c in summarize(rows)] == [0.02, 0.1, 0.15]
     assert params_order('{"kappa": 2}') > params_order('{"kappa": 0.5}')
     assert params_order("{}") == ()
@@ -211,8 +245,15 @@ def test_tradeoff_curves_split_by_the_parameters_that_are_not_swept():
     from wbsafe.experiments.summary import summarize, tradeoff_curves
 
     def row(params):
-        return {"method": "drcbf", "sigma": 0.1, "cell_params": json.dumps(params), "outcome": "success",
-                "time_to_goal": 1.0, "n_steps": 10, "min_distance": 0.1}
+        return {
+            "method": "drcbf",
+            "sigma": 0.1,
+            "cell_params": json.dumps(params),
+            "outcome": "success",
+            "time_to_goal": 1.0,
+            "n_steps": 10,
+            "min_distance": 0.1,
+        }
 
     rows = [row({"kappa": k}) for k in (2.0, 0.5, 1.0)] + [row({"kappa": k, "blend_steps": 6}) for k in (1.0, 0.5)]
     curves = tradeoff_curves(summarize(rows))

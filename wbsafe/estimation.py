@@ -21,6 +21,21 @@ Policy for bad measurements (every control step calls :meth:`ObstacleTracker.upd
   covariance grows while the sensor is stuck instead of the belief settling on a stale
   position with shrinking uncertainty.
 - A measurement of the wrong shape raises :class:`~wbsafe.exceptions.ShapeError`.
+
+Process noise and prediction times (``docs/maths.md``, "The tracker"):
+
+- ``accel_psd`` (the default model): continuous white-noise acceleration of spectral
+  density ``q`` [m^2/s^3], ``Q(tau) = q [[tau^3/3, tau^2/2], [tau^2/2, tau]]`` per axis for a
+  prediction over ``tau``. It composes exactly (two predictions over ``tau/2`` give the
+  covariance of one over ``tau``), so the belief at a reading does not depend on how often
+  it was predicted in between.
+- ``accel_std``, ``Q``: a covariance added once per prediction (the discrete
+  piecewise-constant model, or a given matrix such as the paper's released filter's
+  ``0.015^2 I6`` per sensor update). These depend on the prediction rate.
+- ``predict="every-step"`` (default): each :meth:`ObstacleTracker.update` call predicts
+  over ``dt``. ``predict="on-reading"``: calls without a reading hold the belief (status
+  ``HELD``) and the next reading predicts once over the whole time since the last one
+  (the released filter's behaviour, which predicts at the sensor rate).
 - Before the first finite measurement there is no belief: ``update(None)``, a
   non-finite measurement, :meth:`ObstacleTracker.predict` and
   :attr:`ObstacleTracker.belief` raise :class:`~wbsafe.exceptions.NotInitialisedError`.
@@ -32,6 +47,7 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Any
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -47,8 +63,15 @@ __all__ = [
     "ObstacleTracker",
     "ObstacleTrackerBank",
     "TrackStatus",
+    "continuous_white_noise_Q",
     "white_noise_acceleration_Q",
 ]
+
+#: Default spectral density of the white-noise acceleration [m^2/s^3] when no process
+#: noise is given: a random acceleration of about 1 m/s^2 with a 1 s correlation time.
+DEFAULT_ACCEL_PSD = 1.0
+PREDICT_MODES = ("every-step", "on-reading")
+INIT_MODES = ("reading", "prior")
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,6 +163,9 @@ class TrackStatus(StrEnum):
     """Measurement contained NaN or inf: predicted only."""
     REJECTED_REPEAT = "rejected-repeat"
     """Measurement bit-identical to the previous finite one (stuck sensor): predicted only."""
+    HELD = "held"
+    """No usable measurement with ``predict="on-reading"``: the belief is kept as it was; the
+    next reading predicts over the whole elapsed time."""
 
 
 def _check_positive(name: str, value: float, unit: str, allow_zero: bool = False) -> float:
@@ -171,20 +197,42 @@ def white_noise_acceleration_Q(dt: float, accel_std: float) -> NDArray[np.float6
     return np.kron(block, np.eye(3)).astype(np.float64, copy=False)
 
 
+def continuous_white_noise_Q(tau: float, accel_psd: float) -> NDArray[np.float64]:
+    """Continuous white-noise-acceleration process noise over ``tau``, order (x, y, z, vx, vy, vz).
+
+    Per axis ``q [[tau^3/3, tau^2/2], [tau^2/2, tau]]``: the covariance gathered over ``tau``
+    by ``d^2 x / dt^2 = w(t)``, ``w`` white with spectral density ``q``. Exact for any step,
+    so ``F(t2) Q(t1) F(t2)^T + Q(t2) = Q(t1 + t2)``.
+
+    Args:
+        tau: Prediction interval [s], ``>= 0``.
+        accel_psd: Spectral density ``q`` [m^2/s^3], ``>= 0``.
+
+    Returns:
+        ``Q``, shape (6, 6).
+    """
+    tau = _check_positive("tau", tau, "s", allow_zero=True)
+    q = _check_positive("accel_psd", accel_psd, "m^2/s^3", allow_zero=True)
+    block = np.array([[tau**3 / 3.0, tau**2 / 2.0], [tau**2 / 2.0, tau]]) * q
+    return np.kron(block, np.eye(3)).astype(np.float64, copy=False)
+
+
 class ObstacleTracker:
     """Constant-velocity Kalman filter of one obstacle, on :class:`filterpy.kalman.KalmanFilter`.
 
-    Model: ``x_{k+1} = F x_k + w``, ``F = [[I, dt I], [0, I]]``, ``w ~ N(0, Q)``;
+    Model: ``x(t + tau) = F(tau) x(t) + w``, ``F(tau) = [[I, tau I], [0, I]]``, ``w ~ N(0, Q)``;
     measurement ``y = H x + n``, ``H = [I 0]``, ``n ~ N(0, meas_std^2 I)``. One call of
-    :meth:`update` is one step of ``dt``, except the first, which initialises.
+    :meth:`update` is one step of ``dt``; the first reading initialises (module docstring
+    for the process noise models and ``predict``).
 
     Args:
-        dt: Time between updates [s], ``> 0``.
+        dt: Time between :meth:`update` calls [s], ``> 0``.
         meas_std: Position measurement noise standard deviation [m], ``> 0``.
-        accel_std: White-noise acceleration standard deviation [m/s^2], ``>= 0``, giving
-            ``Q = white_noise_acceleration_Q(dt, accel_std)``. Default 1.0 when ``Q`` is
-            not given; giving both is an error.
-        Q: Full process noise covariance, shape (6, 6), symmetric PSD.
+        accel_std: Discrete white-noise acceleration standard deviation [m/s^2], ``>= 0``:
+            ``Q = white_noise_acceleration_Q(tau, accel_std)`` per prediction over ``tau``
+            (depends on the prediction rate; prefer ``accel_psd``).
+        Q: Process noise covariance added once per prediction, shape (6, 6), symmetric PSD
+            (e.g. the paper's released filter: ``0.015^2 I6`` per sensor update).
         init_vel_std: Velocity standard deviation of the initial belief [m/s], ``> 0``.
         gate_prob: If given, in (0, 1]: measurements whose innovation squared
             Mahalanobis distance exceeds ``chi2.ppf(gate_prob, 3)`` are rejected
@@ -193,6 +241,18 @@ class ObstacleTracker:
             sensor; default True). Turn off for noise-free synthetic measurements.
         reinit_after: Consecutive gate rejections after which the track restarts from
             the latest measurement (default 3; None: never). Only with a gate.
+        accel_psd: Continuous white-noise acceleration spectral density [m^2/s^3],
+            ``>= 0``: ``Q = continuous_white_noise_Q(tau, accel_psd)``. The default model
+            (:data:`DEFAULT_ACCEL_PSD`) when none of ``accel_std``, ``Q``, ``accel_psd`` is
+            given; at most one may be.
+        init_pos_std: Position standard deviation of the initial belief [m], ``> 0``
+            (default: ``meas_std``, i.e. the position block is ``R``).
+        init: ``"reading"`` (default): the first reading ``y`` sets the belief
+            ``N((y, 0), diag(init_pos_std^2 I, init_vel_std^2 I))``. ``"prior"``: the track
+            starts from the prior ``N(0, diag(init_pos_std^2 I, init_vel_std^2 I))`` (mean at
+            the world origin, as the paper's released filter), taken to hold at the first
+            reading, which is fused into it by a normal Kalman update.
+        predict: ``"every-step"`` (default) or ``"on-reading"`` (module docstring).
 
     Attributes:
         last_status: Status of the latest :meth:`update` (``None`` before the first).
@@ -211,8 +271,19 @@ class ObstacleTracker:
         gate_prob: float | None = None,
         reject_repeats: bool = True,
         reinit_after: int | None = 3,
+        *,
+        accel_psd: float | None = None,
+        init_pos_std: float | None = None,
+        init: str = "reading",
+        predict: str = "every-step",
     ) -> None:
         self._dt = _check_positive("dt", dt, "s")
+        if predict not in PREDICT_MODES:
+            raise ParameterError(f"predict must be one of {list(PREDICT_MODES)}; got {predict!r}")
+        if init not in INIT_MODES:
+            raise ParameterError(f"init must be one of {list(INIT_MODES)}; got {init!r}")
+        self._predict_on_reading = predict == "on-reading"
+        self._init_prior = init == "prior"
         if reinit_after is not None and (isinstance(reinit_after, bool) or int(reinit_after) != reinit_after
                                          or reinit_after < 1):
             raise ParameterError(f"reinit_after must be an integer >= 1 or None; got {reinit_after!r}")
@@ -220,14 +291,27 @@ class ObstacleTracker:
         self._rejections = 0
         self._meas_std = _check_positive("meas_std", meas_std, "m")
         self._init_vel_std = _check_positive("init_vel_std", init_vel_std, "m/s")
-        if Q is not None and accel_std is not None:
-            raise ParameterError(f"give either accel_std or Q, not both; got accel_std={accel_std!r} and a Q")
-        if Q is None:
-            q = white_noise_acceleration_Q(self._dt, 1.0 if accel_std is None else accel_std)
-        else:
+        self._init_pos_std = (self._meas_std if init_pos_std is None
+                              else _check_positive("init_pos_std", init_pos_std, "m"))
+        given = [n for n, v in (("accel_std", accel_std), ("Q", Q), ("accel_psd", accel_psd)) if v is not None]
+        if len(given) > 1:
+            raise ParameterError(f"give at most one of accel_std, Q and accel_psd; got {' and '.join(given)}")
+        self._fixed_Q: NDArray[np.float64] | None = None
+        self._accel_std: float | None = None
+        self._accel_psd: float | None = None
+        if Q is not None:
             q = np.array(validate_covariance(Q, "Q"), dtype=np.float64)
             if q.shape != (6, 6):
                 raise ShapeError(f"Q must have shape (6, 6); got {q.shape}")
+            self._fixed_Q = q
+        elif accel_std is not None:
+            self._accel_std = _check_positive("accel_std", accel_std, "m/s^2", allow_zero=True)
+        else:
+            psd = DEFAULT_ACCEL_PSD if accel_psd is None else accel_psd
+            self._accel_psd = _check_positive("accel_psd", psd, "m^2/s^3", allow_zero=True)
+        #: prediction (F, Q) per number of dt steps it spans, built on first use
+        self._models: dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        self._pending = 0  # update calls since the last prediction (predict="on-reading")
         if gate_prob is None:
             self._gate = math.inf
         else:
@@ -239,10 +323,9 @@ class ObstacleTracker:
 
         kf = KalmanFilter(dim_x=6, dim_z=3)
         eye3 = np.eye(3)
-        kf.F = np.block([[eye3, self._dt * eye3], [np.zeros((3, 3)), eye3]])
+        kf.F, kf.Q = self._model(1)
         kf.H = np.hstack([eye3, np.zeros((3, 3))])
         kf.R = self._meas_std**2 * eye3
-        kf.Q = q
         self._kf = kf
         self._R3 = kf.R
         self._initialised = False
@@ -264,8 +347,28 @@ class ObstacleTracker:
 
     @property
     def Q(self) -> NDArray[np.float64]:
-        """Process noise covariance, shape (6, 6) (a copy)."""
-        return np.array(self._kf.Q)
+        """Process noise covariance of one prediction over ``dt``, shape (6, 6) (a copy)."""
+        return np.array(self._model(1)[1])
+
+    def process_noise(self, tau: float) -> NDArray[np.float64]:
+        """Process noise covariance added by one prediction over ``tau`` [s], shape (6, 6)."""
+        if self._fixed_Q is not None:
+            return self._fixed_Q.copy()
+        if self._accel_std is not None:
+            return white_noise_acceleration_Q(tau, self._accel_std) if tau > 0 else np.zeros((6, 6))
+        assert self._accel_psd is not None
+        return continuous_white_noise_Q(tau, self._accel_psd)
+
+    def _model(self, steps: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(F, Q)`` of one prediction over ``steps * dt`` (cached)."""
+        m = self._models.get(steps)
+        if m is None:
+            tau = steps * self._dt
+            eye3 = np.eye(3)
+            F = np.block([[eye3, tau * eye3], [np.zeros((3, 3)), eye3]])
+            m = (F, self.process_noise(tau))
+            self._models[steps] = m
+        return m
 
     @property
     def R(self) -> NDArray[np.float64]:
@@ -297,21 +400,36 @@ class ObstacleTracker:
         self._belief = None
         self._last_z = None
         self._rejections = 0
+        self._pending = 0
         self.last_status = None
         self.last_nis = None
 
     def _initialise(self, z: NDArray[np.float64]) -> None:
-        """Belief ``(z, 0)`` with covariance ``diag(R, init_vel_std^2 I)``."""
+        """Belief ``N((z, 0), P0)``, or with ``init="prior"`` the prior ``N(0, P0)`` updated
+        with ``z``; ``P0 = diag(init_pos_std^2 I, init_vel_std^2 I)``."""
         x0 = np.zeros((6, 1))
-        x0[:3, 0] = z
         p0 = np.zeros((6, 6))
-        p0[:3, :3] = self._R3
+        p0[:3, :3] = self._init_pos_std**2 * np.eye(3)
         p0[3:, 3:] = self._init_vel_std**2 * np.eye(3)
+        if not self._init_prior:
+            x0[:3, 0] = z
         self._kf.x = x0
         self._kf.P = p0
+        if self._init_prior:
+            self._kf.update(z)
+            self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
         self._initialised = True
         self.last_nis = None
         self._rejections = 0
+        self._pending = 0
+
+    def _predict(self) -> None:
+        """Predict over the time since the last prediction (``dt``, or with
+        ``predict="on-reading"`` every ``dt`` held since)."""
+        steps = self._pending + 1 if self._predict_on_reading else 1
+        self._pending = 0
+        F, Q = self._model(steps)
+        self._kf.predict(F=F, Q=Q)
 
     def predict(self) -> Belief:
         """Advance one step without a measurement (same as ``update(None)``)."""
@@ -357,8 +475,17 @@ class ObstacleTracker:
                 )
             self._initialise(z)
             status = TrackStatus.INITIALISED
+        elif z is None and self._predict_on_reading:
+            # no reading: hold the belief; the next reading predicts over the whole gap
+            self._pending += 1
+            self.last_nis = None
+            if status is TrackStatus.PREDICTED:
+                status = TrackStatus.HELD
+            self.last_status = status
+            assert self._belief is not None
+            return self._belief
         else:
-            kf.predict()
+            self._predict()
             self.last_nis = None
             if z is not None and math.isfinite(self._gate):
                 # Gate on the innovation before filterpy touches the state, so a rejected
@@ -401,6 +528,8 @@ class ObstacleTrackerBank:
         n: Number of obstacles, ``>= 1``.
         dt, meas_std, accel_std, Q, init_vel_std, gate_prob, reject_repeats, reinit_after: As for
             :class:`ObstacleTracker`, shared by all obstacles.
+        options: the keyword-only options of :class:`ObstacleTracker` (``accel_psd``,
+            ``init_pos_std``, ``init``, ``predict``).
     """
 
     def __init__(
@@ -414,11 +543,13 @@ class ObstacleTrackerBank:
         gate_prob: float | None = None,
         reject_repeats: bool = True,
         reinit_after: int | None = 3,
+        **options: Any,
     ) -> None:
         if isinstance(n, bool) or int(n) != n or n < 1:
             raise ParameterError(f"n (number of obstacles) must be an integer >= 1; got {n!r}")
         self.trackers: list[ObstacleTracker] = [
-            ObstacleTracker(dt, meas_std, accel_std, Q, init_vel_std, gate_prob, reject_repeats, reinit_after)
+            ObstacleTracker(dt, meas_std, accel_std, Q, init_vel_std, gate_prob, reject_repeats, reinit_after,
+                            **options)
             for _ in range(int(n))
         ]
 

@@ -69,6 +69,8 @@ FloatArray = NDArray[np.float64]
 #: Default safety parameters. ``alpha`` [1/s], ``eps`` (chance level), ``kappa`` (radius
 #: factor of the Wasserstein ball, eq. 10), margins [m].
 DEFAULTS: dict[str, float] = {"alpha": 10.0, "eps": 0.05, "kappa": 1.2}
+#: What the obstacle constraints keep away (``SafetyFilter(geometry=...)``).
+GEOMETRIES = ("capsules", "link-points")
 #: Safety distance [m] of the softened rows of an infeasible cone method (the dr-radius margin).
 RELAX_MARGIN = 0.05
 #: default bisection steps of the blend (see ``SafetyFilter(blend_steps=...)``): share resolution 1/64
@@ -567,11 +569,21 @@ class SafetyFilter:
             step); 0 goes straight to the slack problem. On panda-crossing at sigma = 0.1
             it removed every collision of ``drcbf-tight`` at every kappa from 0.25 to 2
             (``docs/results.md``).
-        barrier_options: further keyword arguments of the barrier (e.g.
-            ``{"ambiguity": "joint", "tail": "markov"}`` for ``drcbf-tight``).
+        barrier_options: further keyword arguments of the barrier, passed as given (a
+            name the barrier does not accept raises).
+        ambiguity: ``drcbf-tight``'s ambiguity set, ``"per-block"`` (default) or ``"joint"``.
+        tail: ``drcbf-tight``'s bound of the quadratic velocity term, ``"chi"`` (default) or
+            ``"markov"``.
+        geometry: what of the robot the obstacle constraints keep away: ``"capsules"``
+            (default: every link's capsule) or ``"link-points"`` (only the points
+            ``points``, radius 0, as the paper's released code; no self-collision rows,
+            since points have no volume; see :meth:`Robot.with_link_points`).
+        points: link names for ``geometry="link-points"`` (ignored with ``"capsules"``).
+        point_at: ``"origin"`` (default) or ``"com"``: where on each link its point is.
 
-    Parameters a method does not use (``eps`` and ``kappa`` for ``nominal``) are ignored,
-    so one parameter set can be swept over every method.
+    Parameters a method does not use (``eps`` and ``kappa`` for ``nominal``, ``ambiguity``
+    and ``tail`` for all but ``drcbf-tight``) are ignored, so one parameter set can be swept
+    over every method.
     """
 
     def __init__(
@@ -595,12 +607,25 @@ class SafetyFilter:
         relax_margin: float = RELAX_MARGIN,
         blend_steps: int = BLEND_STEPS,
         barrier_options: Mapping[str, Any] | None = None,
+        ambiguity: str | None = None,
+        tail: str | None = None,
+        geometry: str = "capsules",
+        points: Sequence[str] | None = None,
+        point_at: str = "origin",
     ) -> None:
         if method not in BARRIERS:
             raise ParameterError(f"unknown method {method!r}; expected one of {sorted(BARRIERS)}")
+        if geometry not in GEOMETRIES:
+            raise ParameterError(f"SafetyFilter: geometry must be one of {list(GEOMETRIES)}; got {geometry!r}")
+        if geometry == "link-points":
+            if not points:
+                raise ParameterError("SafetyFilter: geometry='link-points' needs points=[link names]")
+            robot = robot.with_link_points(points, at=point_at)
+            self_collision = False
+        self.geometry = geometry
         self.robot = robot
         self.method = method
-        given = {"alpha": alpha, "eps": eps, "kappa": kappa, "margin": margin}
+        given = {"alpha": alpha, "eps": eps, "kappa": kappa, "margin": margin, "ambiguity": ambiguity, "tail": tail}
         params: dict[str, Any] = {**DEFAULTS, **{k: v for k, v in given.items() if v is not None}}
         self.barrier: Barrier = self._make_barrier(method, params, dict(barrier_options or {}))
         self.alpha = float(self.barrier.alpha)
@@ -653,7 +678,7 @@ class SafetyFilter:
         )
 
     #: parameters copied into the compiled step's tables at construction
-    _FIXED = frozenset({"robot", "influence_distance", "self_collision", "self_alpha", "self_margin",
+    _FIXED = frozenset({"robot", "geometry", "influence_distance", "self_collision", "self_alpha", "self_margin",
                         "self_influence_distance", "limit_alpha"})
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -687,7 +712,8 @@ class SafetyFilter:
     @property
     def params(self) -> dict[str, Any]:
         """The parameters in force (barrier and filter)."""
-        return {"method": self.method, **self.barrier.params, "influence_distance": self.influence_distance,
+        return {"method": self.method, **self.barrier.params, "geometry": self.geometry,
+                "influence_distance": self.influence_distance,
                 "self_margin": self.self_margin, "limit_alpha": self.limit_alpha,
                 "relax_margin": self.relax_margin, "blend_steps": self.blend_steps}
 

@@ -141,6 +141,18 @@ def _transform_points(M: pin.SE3, pts: FloatArray) -> FloatArray:
     return np.asarray(pts @ M.rotation.T + M.translation)
 
 
+@functools.lru_cache(maxsize=16)
+def _urdf_link_coms(path: Path) -> dict[str, tuple[float, float, float]]:
+    """Each link's centre of mass in its own frame, from the URDF's ``<inertial><origin>``."""
+    out: dict[str, tuple[float, float, float]] = {}
+    for link in ET.parse(path).getroot().findall("./link"):
+        origin = link.find("./inertial/origin")
+        if origin is not None:
+            xyz = [float(v) for v in origin.get("xyz", "0 0 0").split()]
+            out[link.get("name", "")] = (xyz[0], xyz[1], xyz[2])
+    return out
+
+
 @functools.lru_cache(maxsize=64)
 def _fit_cached(link: str, points_bytes: bytes, shape: tuple[int, int]) -> Capsule:
     pts = np.frombuffer(points_bytes, dtype=float).reshape(shape)
@@ -481,6 +493,53 @@ class Robot:
             )
             arr = arr[keep]
         return arr
+
+    # ----------------------------------------------------------------- link points
+    def with_link_points(self, links: Sequence[str], at: str = "origin") -> Robot:
+        """A copy whose collision model for the filter is one point per chosen link.
+
+        Each point is a capsule of length 0 and radius 0, so a filter built on the copy
+        constrains only those points (the paper's released code constrains the centres of
+        mass of four links); the model, the joint limits and the true collision geometry
+        (:meth:`true_distances`, the ground truth of a trial) are those of this robot. The
+        copy has no self-collision pairs: points have no volume.
+
+        Args:
+            links: link (frame) names, each at most once.
+            at: ``"origin"``: the link frame's origin; ``"com"``: the link's centre of mass,
+                the ``<inertial><origin>`` of the URDF (the origin where it has none).
+
+        Raises:
+            UnknownFrameError: a name is not a frame of the model (the message lists them).
+            ParameterError: no link, a repeated link, or ``at`` is not one of the two.
+        """
+        from wbsafe.exceptions import ParameterError
+
+        names = list(links)
+        if not names:
+            raise ParameterError("with_link_points: give at least one link")
+        if len(set(names)) != len(names):
+            raise ParameterError(f"with_link_points: each link at most once; got {names}")
+        if at not in ("origin", "com"):
+            raise ParameterError(f"with_link_points: at must be 'origin' or 'com'; got {at!r}")
+        com = _urdf_link_coms(self.urdf_path) if at == "com" else {}
+        fits, fids = [], []
+        for link in names:
+            fid = self.frame_id(link)
+            c = np.array(com.get(link, np.zeros(3)), dtype=float)
+            cap = Capsule(link, c, c.copy(), 0.0)
+            fits.append(CapsuleFit(cap, f"point-{at}", c[None], np.zeros((0, 3))))
+            fids.append(fid)
+        twin = object.__new__(Robot)
+        twin.__dict__.update(self.__dict__)
+        twin.data = self.model.createData()
+        twin.collision_data = pin.GeometryData(self.collision_model)
+        twin.capsule_fits = fits
+        twin.capsules = [f.capsule for f in fits]
+        twin._capsule_frame_ids = fids
+        twin._prepare_capsule_arrays()
+        twin.self_collision_pairs = np.zeros((0, 2), dtype=np.int64)
+        return twin
 
     # ----------------------------------------------------------------- kinematics
     def check_q(self, q: Any) -> FloatArray:

@@ -13,11 +13,14 @@ The layout (defaults in brackets)::
 
     name = "panda-crossing"            # required
     description = "..."
+    seed_key = "panda-crossing"        # [name]: the trials' random streams come from it
     robot = "panda"                    # required: a shipped robot or a spec path
+    ee_frame = "tool0"                 # [the robot spec's]: the frame that must reach the target
     start = "home"                     # or nq joint values ["home"]
     velocity_limit = 1.5               # overrides the spec's speed limits: a number or nv
     control_rate = 100.0               # [Hz] [100]
     time_limit = 4.0                   # [s] [10]; running out is the outcome "stuck"
+    max_steps = 1000                   # or the limit as a number of control steps
     success_tolerance = 0.02           # [m] [0.02]: end effector this close to the last target
     collision_threshold = 0.0          # [m] [0]: any link this close (true meshes) = collision
 
@@ -34,9 +37,13 @@ The layout (defaults in brackets)::
                outlier_magnitude [5 sigmas], latency [0 periods], freeze_after [never],
                freeze_duration [for ever], oracle [false]
     [filter]   method ["drcbf-tight"; "none": unfiltered], alpha, eps, kappa, margin,
-               influence_distance, solver
+               influence_distance, solver, ambiguity, tail,
+               geometry ["capsules" | "link-points"], points [link names], point_at ["origin" | "com"]
     [nominal]  controller ["mink" | "placo" | "pinv"], gain [3.0 1/s]
-    [tracker]  accel_std | process_std (Q = std^2 I6) | Q (6x6) [accel_std 1.0],
+    [tracker]  accel_psd [m^2/s^3, continuous] | accel_std [m/s^2, per prediction] |
+               process_std (Q = std^2 I6 per prediction) | Q (6x6 per prediction) [accel_psd 1.0],
+               predict ["every-step" | "on-reading": predict only when a reading arrives],
+               init ["reading" | "prior": start from N(0, P0)], init_pos_std [noise_std m],
                init_vel_std [1.0 m/s], gate_prob [none; 1 = none],
                reject_repeats [true: drop a reading equal to the last one],
                reinit_after [3 gate rejections in a row restart the track]
@@ -95,6 +102,7 @@ __all__ = [
     "SimulationSpec",
     "Target",
     "TrackerSpec",
+    "apply_overrides",
     "available_scenarios",
     "load_scenario",
     "parse_override",
@@ -167,10 +175,15 @@ class FilterSpec:
     margin: float | None = None
     influence_distance: float | None = None
     solver: str | None = None
+    ambiguity: str | None = None
+    tail: str | None = None
+    geometry: str | None = None
+    points: tuple[str, ...] | None = None
+    point_at: str | None = None
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :class:`~wbsafe.filter.SafetyFilter` (besides ``method``)."""
-        keys = ("alpha", "eps", "kappa", "margin", "influence_distance", "solver")
+        keys = [k for k in FilterSpec.__dataclass_fields__ if k != "method"]
         return {k: getattr(self, k) for k in keys if getattr(self, k) is not None}
 
 
@@ -186,17 +199,39 @@ class NominalSpec:
 class TrackerSpec:
     """Kalman tracker parameters (see :class:`wbsafe.estimation.ObstacleTracker`).
 
-    At most one of ``accel_std`` [m/s^2], ``process_std`` (``Q = process_std^2 I6``, the
-    paper's 0.015) and ``Q`` (6x6); none: ``accel_std = 1``.
+    At most one of ``accel_psd`` [m^2/s^3] (continuous white-noise acceleration),
+    ``accel_std`` [m/s^2] (discrete, per prediction), ``process_std`` (``Q = process_std^2
+    I6`` per prediction, the paper's 0.015) and ``Q`` (6x6); none: ``accel_psd = 1``.
     """
 
     accel_std: float | None = None
     process_std: float | None = None
     Q: tuple[tuple[float, ...], ...] | None = None
+    accel_psd: float | None = None
     init_vel_std: float = 1.0
+    init_pos_std: float | None = None
+    init: str = "reading"
+    predict: str = "every-step"
     gate_prob: float | None = None
     reject_repeats: bool = True
     reinit_after: int = 3
+
+    def tracker_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :class:`~wbsafe.estimation.ObstacleTracker` besides ``dt``
+        and ``meas_std``."""
+        Q = self.Q_matrix()
+        return {
+            "accel_std": None if Q is not None else self.accel_std,
+            "Q": Q,
+            "accel_psd": self.accel_psd,
+            "init_vel_std": self.init_vel_std,
+            "init_pos_std": self.init_pos_std,
+            "init": self.init,
+            "predict": self.predict,
+            "gate_prob": self.gate_prob,
+            "reject_repeats": self.reject_repeats,
+            "reinit_after": self.reinit_after,
+        }
 
     def Q_matrix(self) -> np.ndarray | None:
         """The explicit Q (6, 6) if one was given (``Q`` or ``process_std``), else None."""
@@ -229,6 +264,8 @@ class Scenario:
     targets: tuple[Target, ...]
     obstacles: tuple[ObstacleSpec, ...]
     description: str = ""
+    seed_key: str = ""
+    ee_frame: str | None = None
     start: tuple[float, ...] | None = None
     velocity_limit: tuple[float, ...] | None = None
     control_rate: float = 100.0
@@ -250,7 +287,7 @@ class Scenario:
 
     @property
     def n_steps(self) -> int:
-        """Number of control steps in the time limit."""
+        """Number of control steps in the time limit (``max_steps`` when the file gives it)."""
         return max(1, math.ceil(self.time_limit * self.control_rate - 1e-6))
 
     @property
@@ -258,21 +295,30 @@ class Scenario:
         """(m,) obstacle radii [m]."""
         return np.array([o.radius for o in self.obstacles], dtype=float)
 
+    @property
+    def stream_key(self) -> str:
+        """What the trials' seeds are derived from: ``seed_key``, else the name (never the
+        file path), so that variants of one scenario meet the same random streams."""
+        return self.seed_key or self.name
+
     def load_robot(self) -> Robot:
-        """The robot, with this scenario's speed limits if it sets ``velocity_limit`` (cached)."""
-        return _robot(self.robot, self.velocity_limit)
+        """The robot, with this scenario's speed limits and end-effector frame if it sets
+        them (cached)."""
+        return _robot(self.robot, self.velocity_limit, self.ee_frame)
 
     def start_configuration(self, robot: Robot | None = None) -> np.ndarray:
         """(nq,) start configuration (``robot.home`` unless ``start`` is given)."""
         r = self.load_robot() if robot is None else robot
         return np.array(r.home if self.start is None else self.start, dtype=float)
 
-    def with_overrides(self, overrides: Mapping[str, Any], *, check_reach: bool = True) -> Scenario:
-        """A copy with dotted keys set (``{"sensor.noise_std": 0.0, "obstacles.0.speed": 0.4}``),
-        validated again. Raises ConfigError like a file would."""
+    def with_overrides(
+        self, overrides: Mapping[str, Any], *, unset: Sequence[str] = (), check_reach: bool = True
+    ) -> Scenario:
+        """A copy with dotted keys removed (``unset``, first) and set (``{"sensor.noise_std": 0.0,
+        "obstacles.0.speed": 0.4}``; a table value replaces the whole table), validated again.
+        Raises ConfigError like a file would."""
         data = copy.deepcopy(dict(self.raw))
-        for key, value in overrides.items():
-            _set_dotted(data, key, value, self.source)
+        apply_overrides(data, overrides, unset, self.source)
         origin = f"{self.source if self.source is not None else self.name} (with overrides)"
         return parse_scenario(data, origin, check_reach=check_reach, source=self.source)
 
@@ -328,6 +374,32 @@ def _table(file: Path | str, key: str, value: Any, allowed: Sequence[str]) -> di
     return value
 
 
+def apply_overrides(
+    data: dict[str, Any], overrides: Mapping[str, Any], unset: Sequence[str], file: Path | str | None
+) -> None:
+    """Remove the dotted keys ``unset``, then set ``overrides``, in parsed scenario ``data``."""
+    for key in unset:
+        _unset_dotted(data, key, file)
+    for key, value in overrides.items():
+        _set_dotted(data, key, value, file)
+
+
+def _unset_dotted(data: dict[str, Any], key: str, file: Path | str | None) -> None:
+    parts = key.split(".")
+    node: Any = data
+    where = file if file is not None else "<scenario>"
+    for part in parts[:-1]:
+        if isinstance(node, list) and part.isdigit() and int(part) < len(node):
+            node = node[int(part)]
+        elif isinstance(node, dict) and part in node:
+            node = node[part]
+        else:
+            raise _err(where, key, "cannot unset: the key is not in the scenario")
+    if not isinstance(node, dict) or parts[-1] not in node:
+        raise _err(where, key, "cannot unset: the key is not in the scenario")
+    del node[parts[-1]]
+
+
 def _set_dotted(data: dict[str, Any], key: str, value: Any, file: Path | str | None) -> None:
     parts = key.split(".")
     node: Any = data
@@ -371,13 +443,17 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 # ------------------------------------------------------------------------ robots, reach
 @functools.lru_cache(maxsize=16)
-def _robot(name: str, velocity_limit: tuple[float, ...] | None) -> Robot:
-    if velocity_limit is None:
+def _robot(name: str, velocity_limit: tuple[float, ...] | None, ee_frame: str | None = None) -> Robot:
+    if velocity_limit is None and ee_frame is None:
         return Robot.load(name)
     spec = read_robot_spec(name)
-    nv = Robot.load(name).nv
-    limits = velocity_limit * nv if len(velocity_limit) == 1 else velocity_limit
-    return Robot.from_spec(replace(spec, velocity_limits=tuple(limits)))
+    if velocity_limit is not None:
+        nv = Robot.load(name).nv
+        limits = velocity_limit * nv if len(velocity_limit) == 1 else velocity_limit
+        spec = replace(spec, velocity_limits=tuple(limits))
+    if ee_frame is not None:
+        spec = replace(spec, ee_frame=ee_frame)
+    return Robot.from_spec(spec)
 
 
 def chain_reach(robot: Robot) -> tuple[np.ndarray, float, str]:
@@ -479,11 +555,14 @@ def _check_targets(
 _TOP_KEYS = (
     "name",
     "description",
+    "seed_key",
     "robot",
+    "ee_frame",
     "start",
     "velocity_limit",
     "control_rate",
     "time_limit",
+    "max_steps",
     "success_tolerance",
     "collision_threshold",
     "task",
@@ -604,6 +683,21 @@ def _parse_filter(file: Path | str, data: Any) -> FilterSpec:
         from wbsafe.solvers import SOLVERS
 
         kw["solver"] = _string(file, "filter.solver", tbl["solver"], sorted(SOLVERS))
+    from wbsafe.ambiguity import AMBIGUITY_MODES
+    from wbsafe.barriers.drcbf_tight import TAIL_BOUNDS
+    from wbsafe.filter import GEOMETRIES
+
+    for k, choices in (("ambiguity", AMBIGUITY_MODES), ("tail", TAIL_BOUNDS), ("geometry", GEOMETRIES),
+                       ("point_at", ("origin", "com"))):
+        if k in tbl:
+            kw[k] = _string(file, f"filter.{k}", tbl[k], list(choices))
+    if "points" in tbl:
+        pts = tbl["points"]
+        if not (isinstance(pts, list) and pts and all(isinstance(x, str) for x in pts)):
+            raise _err(file, "filter.points", f"expected a non-empty list of link names, got {pts!r}")
+        kw["points"] = tuple(pts)
+    if kw.get("geometry") == "link-points" and "points" not in kw:
+        raise _err(file, "filter.points", "missing: geometry = 'link-points' needs points = [link names]")
     return FilterSpec(**kw)
 
 
@@ -618,14 +712,25 @@ def _parse_nominal(file: Path | str, data: Any, dt: float) -> NominalSpec:
 
 
 def _parse_tracker(file: Path | str, data: Any) -> TrackerSpec:
+    from wbsafe.estimation import INIT_MODES, PREDICT_MODES
+
     tbl = _table(file, "tracker", data, list(TrackerSpec.__dataclass_fields__))
-    given = [k for k in ("accel_std", "process_std", "Q") if k in tbl]
+    given = [k for k in ("accel_psd", "accel_std", "process_std", "Q") if k in tbl]
     if len(given) > 1:
-        raise _err(file, f"tracker.{given[1]}", f"give at most one of accel_std, process_std and Q; got {given}")
+        raise _err(file, f"tracker.{given[1]}",
+                   f"give at most one of accel_psd, accel_std, process_std and Q; got {given}")
     kw: dict[str, Any] = {}
-    for k, unit in (("accel_std", "m/s^2"), ("process_std", "")):
+    for k, unit in (("accel_psd", "m^2/s^3"), ("accel_std", "m/s^2"), ("process_std", "")):
         if k in tbl:
             kw[k] = _number(file, f"tracker.{k}", tbl[k], low=0.0, unit=unit)
+    if "init_pos_std" in tbl:
+        kw["init_pos_std"] = _number(
+            file, "tracker.init_pos_std", tbl["init_pos_std"], low=0.0, low_open=True, unit="m"
+        )
+    if "init" in tbl:
+        kw["init"] = _string(file, "tracker.init", tbl["init"], INIT_MODES)
+    if "predict" in tbl:
+        kw["predict"] = _string(file, "tracker.predict", tbl["predict"], PREDICT_MODES)
     if "Q" in tbl:
         Q = tbl["Q"]
         if not (isinstance(Q, list) and len(Q) == 6):
@@ -688,6 +793,8 @@ def parse_scenario(
             raise _err(file, req, "missing (required)")
     name = _string(file, "name", data["name"])
     description = _string(file, "description", data.get("description", ""))
+    seed_key = _string(file, "seed_key", data.get("seed_key", ""))
+    ee_frame = _string(file, "ee_frame", data["ee_frame"]) if "ee_frame" in data else None
     robot_name = _string(file, "robot", data["robot"])
     try:
         read_robot_spec(robot_name)
@@ -695,6 +802,13 @@ def parse_scenario(
         raise _err(file, "robot", str(e)) from None
     control_rate = _number(file, "control_rate", data.get("control_rate", 100.0), low=0.0, low_open=True, unit="Hz")
     time_limit = _number(file, "time_limit", data.get("time_limit", 10.0), low=0.0, low_open=True, unit="s")
+    if "max_steps" in data:
+        if "time_limit" in data:
+            raise _err(file, "max_steps", "give at most one of time_limit [s] and max_steps [control steps]")
+        n = data["max_steps"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise _err(file, "max_steps", f"expected an integer >= 1 [control steps], got {n!r}")
+        time_limit = n / control_rate
     tol = _number(file, "success_tolerance", data.get("success_tolerance", 0.02), low=0.0, low_open=True, unit="m")
     coll = _number(file, "collision_threshold", data.get("collision_threshold", 0.0), low=0.0, unit="m")
     targets = _parse_task(file, data["task"])
@@ -716,12 +830,20 @@ def parse_scenario(
         if any(x <= 0 for x in vel):
             raise _err(file, "velocity_limit", f"expected positive speeds [rad/s], got {list(vel)}")
     try:
-        nv = _robot(robot_name, None).nv
+        base = _robot(robot_name, None)
+        nv = base.nv
         if vel is not None and len(vel) not in (1, nv):
             raise _err(file, "velocity_limit", f"expected one number or {nv} numbers, got {len(vel)}")
-        robot = _robot(robot_name, vel)
+        if ee_frame is not None and ee_frame not in base.frame_names:
+            raise _err(file, "ee_frame", f"unknown frame {ee_frame!r} of {robot_name}; frames are {base.frame_names}")
+        robot = _robot(robot_name, vel, ee_frame)
     except (RobotLoadError, MissingExtraError) as e:
         raise _err(file, "robot", str(e)) from None
+    if filt.points is not None:
+        bad_points = [p for p in filt.points if p not in robot.frame_names]
+        if bad_points:
+            raise _err(file, "filter.points", f"unknown link {bad_points[0]!r} of {robot_name}; "
+                       f"frames are {robot.frame_names}")
 
     start: tuple[float, ...] | None = None
     if "start" in data and data["start"] != "home":
@@ -744,6 +866,8 @@ def parse_scenario(
         targets=targets,
         obstacles=obstacles,
         description=description,
+        seed_key=seed_key,
+        ee_frame=ee_frame,
         start=start,
         velocity_limit=vel,
         control_rate=control_rate,
@@ -769,6 +893,7 @@ def load_scenario(
     name_or_path: str | os.PathLike[str],
     overrides: Mapping[str, Any] | None = None,
     *,
+    unset: Sequence[str] = (),
     check_reach: bool = True,
 ) -> Scenario:
     """Read a shipped scenario by name (``panda-crossing``) or a scenario file by path.
@@ -776,6 +901,7 @@ def load_scenario(
     Args:
         name_or_path: a name from :func:`available_scenarios` or a ``.toml`` path.
         overrides: dotted keys to set before validation (see :meth:`Scenario.with_overrides`).
+        unset: dotted keys to remove before the overrides are set.
         check_reach: check the targets' reachability (module docstring).
     """
     path = Path(name_or_path)
@@ -789,8 +915,7 @@ def load_scenario(
     if not path.exists():
         raise ConfigError(f"scenario file {path} does not exist")
     data = read_toml(path)
-    if overrides:
-        for key, value in overrides.items():
-            _set_dotted(data, key, value, path)
+    if overrides or unset:
+        apply_overrides(data, overrides or {}, unset, path)
         return parse_scenario(data, f"{path} (with overrides)", check_reach=check_reach, source=path)
     return parse_scenario(data, path, check_reach=check_reach)

@@ -36,13 +36,22 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--seed", type=int, default=0, help="seed of every random stream (default: 0)")
     p.add_argument("--mode", choices=["kinematic", "mujoco"], help="simulation mode (default: the scenario's)")
     p.add_argument("--nominal", choices=["mink", "placo", "pinv"], help="nominal controller (default: the scenario's)")
-    p.add_argument("--time-limit", type=float, help="override the scenario's time limit [s]")
+    p.add_argument("--time-limit", type=float, help="override the scenario's time limit [s] (replaces max_steps)")
+    p.add_argument("--max-steps", type=int, help="override the scenario's time limit [control steps]")
     p.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a scenario key, e.g. --set sensor.dropout_prob=0.1 (repeatable; TOML values)",
+        help="override a scenario key, e.g. --set sensor.dropout_prob=0.1, or a whole table, e.g. "
+        "--set 'tracker={accel_psd=0.3}' (repeatable; TOML values)",
+    )
+    p.add_argument(
+        "--unset",
+        action="append",
+        default=[],
+        metavar="KEY",
+        help="remove a scenario key before --set applies, e.g. --unset tracker.process_std (repeatable)",
     )
     p.add_argument("--rrd", type=Path, help="write a rerun recording to this .rrd file")
     p.add_argument("--spawn", action="store_true", help="open a rerun viewer and stream the trial to it")
@@ -62,9 +71,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(f"{name:18s} {sc.description}")
         return 0
     overrides: dict[str, Any] = dict(parse_override(s) for s in args.set)
-    if args.time_limit is not None:
-        overrides["time_limit"] = args.time_limit
-    scenario = load_scenario(args.scenario, overrides or None)
+    unset: list[str] = list(args.unset)
+    if args.time_limit is not None or args.max_steps is not None:
+        base = load_scenario(args.scenario, check_reach=False)
+        unset += [k for k in ("time_limit", "max_steps") if k in base.raw and k not in unset]
+        if args.time_limit is not None:
+            overrides["time_limit"] = args.time_limit
+        if args.max_steps is not None:
+            overrides["max_steps"] = args.max_steps
+    scenario = load_scenario(args.scenario, overrides or None, unset=unset)
 
     from wbsafe.experiments.metrics import format_summary
     from wbsafe.experiments.trial import run_trial

@@ -68,6 +68,12 @@ def params_order(params: str) -> tuple[tuple[str, tuple[int, float, str]], ...]:
     return tuple(out)
 
 
+def param_text(k: str, v: Any) -> str:
+    """``k=v`` with a number in its shortest form (``kappa=0.5``, ``geometry=link-points``)."""
+    num = isinstance(v, int | float) and not isinstance(v, bool)
+    return f"{k}={v:g}" if num else f"{k}={str(v).lower() if isinstance(v, bool) else v}"
+
+
 def summarize(rows: Iterable[Mapping[str, Any]]) -> list[CellSummary]:
     """One :class:`CellSummary` per cell, sorted by method, params and sigma."""
     cells: dict[tuple[str, float, str], list[Mapping[str, Any]]] = defaultdict(list)
@@ -120,7 +126,7 @@ def to_markdown(cells: Sequence[CellSummary], title: str = "") -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in cells:
-        params = ", ".join(f"{k}={v:g}" for k, v in json.loads(c.params).items()) or "-"
+        params = ", ".join(param_text(k, v) for k, v in json.loads(c.params).items()) or "-"
         lines.append(
             f"| {c.method} | {params} | {c.sigma:g} | {c.n} | {_fmt_rate(c.success, c.success_ci)} | "
             f"{_fmt_rate(c.collision, c.collision_ci)} | {_fmt_rate(c.stuck, c.stuck_ci)} | "
@@ -156,7 +162,7 @@ def plot_rates(cells: Sequence[CellSummary], path: Path, title: str = "") -> Non
         groups[(c.method, c.params)].append(c)
     for (method, params), cs in sorted(groups.items()):
         cs = sorted(cs, key=lambda c: c.sigma)
-        p = ", ".join(f"{k}={v:g}" for k, v in json.loads(params).items())
+        p = ", ".join(param_text(k, v) for k, v in json.loads(params).items())
         label = method + (f" ({p})" if p else "")
         s = [c.sigma for c in cs]
         for ax, name in zip(axes, OUTCOMES, strict=True):
@@ -191,7 +197,7 @@ def tradeoff_curves(cells: Sequence[CellSummary]) -> dict[tuple[str, float, str]
         keys = sorted({k for p in ps for k in p})
         swept = max(keys, key=lambda k: len({json.dumps(p.get(k)) for p in ps}), default=None)
         for c, p in zip(cs, ps, strict=True):
-            fixed = ", ".join(f"{k}={p[k]:g}" for k in keys if k != swept and k in p)
+            fixed = ", ".join(param_text(k, p[k]) for k in keys if k != swept and k in p)
             curves.setdefault((method, sigma, fixed), []).append(c)
     return {k: sorted(v, key=lambda c: params_order(c.params)) for k, v in curves.items()}
 
@@ -215,7 +221,7 @@ def plot_tradeoff(cells: Sequence[CellSummary], path: Path, title: str = "") -> 
         ax.plot(xs, [c.collision for c in cs], marker="o", label=label, alpha=0.8)
         fixed_keys = {part.split("=", 1)[0] for part in fixed.split(", ") if part}
         for x, c in zip(xs, cs, strict=True):
-            lab = ",".join(f"{k}={v:g}" for k, v in json.loads(c.params).items() if k not in fixed_keys)
+            lab = ",".join(param_text(k, v) for k, v in json.loads(c.params).items() if k not in fixed_keys)
             ax.annotate(lab, (x, c.collision), fontsize=6, alpha=0.7, xytext=(3, 3), textcoords="offset points")
     ax.set_xlabel("median time to goal [s] (no trial got stuck)" if by_time else "stuck rate")
     ax.set_ylabel("collision rate")

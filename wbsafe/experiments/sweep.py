@@ -3,16 +3,21 @@
 Design:
 
 * **Seeds.** Trial ``i`` of a cell draws every random stream (obstacle motion, sensor
-  noise, dropouts) from one integer, a stable hash of ``(scenario, sigma, i)``. The
-  method and its parameters are *not* in the hash: every method meets the same obstacles
-  and the same measurement noise in trial ``i`` (common random numbers), so differences
-  between methods are paired and not drowned in scene-to-scene variance. The seed is in
-  every row, so any trial can be rerun alone (``wbsafe run S --method M --sigma s --seed N``).
+  noise, dropouts) from one integer, a stable hash of ``(seed_key, sigma, i)``, where
+  ``seed_key`` is the scenario's ``seed_key`` or else its ``name`` (never its file path).
+  The method, its parameters and the scenario overrides are *not* in the hash: every
+  method, and every variant of a scenario that keeps its name (another file, another
+  tracker setting), meets the same obstacles and the same measurement noise in trial
+  ``i`` (common random numbers), so differences are paired and not drowned in
+  scene-to-scene variance. The seed and the key are in every row, so any trial can be
+  rerun alone (``wbsafe run S --method M --sigma s --seed N``).
 * **Streaming and resume.** Rows are appended to ``rows.jsonl`` (one JSON object per
   trial, flushed and fsync'd) as trials finish, by the parent process only. On start the
   file is read back; a torn last line from an interrupted write is cut off; trials whose
   key is already there are skipped. So an interrupted sweep resumes without losing or
-  repeating a trial.
+  repeating a trial. ``sweep.json`` describes every row the folder holds: a resumed
+  sweep that asks for fewer trials, methods or sigmas keeps the larger description
+  (:meth:`SweepSpec.merged`).
 * **Executors.** ``local`` (default): a process pool. ``ray``: Ray tasks on an existing
   cluster (``ray.init(address=...)``) or a local Ray instance. Both run the same
   :func:`run_task` on the same task list; rows are identical whichever executor ran
@@ -62,11 +67,13 @@ class Task:
     scenario: str
     method: str
     sigma: float
-    params: tuple[tuple[str, float], ...]
+    params: tuple[tuple[str, Any], ...]
     index: int
     seed: int
     mode: str | None = None
     overrides: tuple[tuple[str, Any], ...] = ()
+    unset: tuple[str, ...] = ()
+    seed_key: str = ""
 
     @property
     def key(self) -> str:
@@ -75,7 +82,7 @@ class Task:
         return f"{self.method}|{self.sigma!r}|{p}|{self.index}"
 
     @property
-    def cell(self) -> tuple[str, float, tuple[tuple[str, float], ...]]:
+    def cell(self) -> tuple[str, float, tuple[tuple[str, Any], ...]]:
         """The (method, sigma, params) cell the trial belongs to."""
         return self.method, self.sigma, self.params
 
@@ -89,22 +96,28 @@ class SweepSpec:
         methods: filter methods (``none`` runs the unfiltered nominal controller).
         sigmas: sensor noise levels [m].
         trials: trials per cell.
-        params: parameter grid, e.g. ``{"kappa": (0.5, 1.0, 2.0)}``; every combination
-            is a cell. Parameters a method does not use are ignored by it.
+        params: parameter grid, e.g. ``{"kappa": (0.5, 1.0, 2.0)}`` or ``{"ambiguity":
+            ("joint", "per-block")}`` (numbers, strings, booleans); every combination is a
+            cell. Parameters a method does not use are ignored by it.
         mode: simulation mode override (``kinematic`` / ``mujoco``), or None.
         overrides: scenario keys set for every trial (dotted keys, as ``wbsafe run
             --set``), e.g. ``{"sensor.dropout_prob": 0.5}`` for a fault study. They do not
             enter the seeds: a faulty sweep meets the same obstacles and noise draws as the
             fault-free one.
+        unset: scenario keys removed for every trial (before ``overrides`` are set).
+        seed_key: what the seeds are derived from (default: the scenario's
+            :attr:`~wbsafe.scenario.Scenario.stream_key`, read from the file).
     """
 
     scenario: str
     methods: tuple[str, ...]
     sigmas: tuple[float, ...]
     trials: int
-    params: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    params: Mapping[str, tuple[Any, ...]] = field(default_factory=dict)
     mode: str | None = None
     overrides: Mapping[str, Any] = field(default_factory=dict)
+    unset: tuple[str, ...] = ()
+    seed_key: str | None = None
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -113,8 +126,40 @@ class SweepSpec:
             raise ParameterError("at least one method is needed")
         if not self.sigmas or any(not (math.isfinite(s) and s >= 0) for s in self.sigmas):
             raise ParameterError(f"sigmas must be finite and >= 0 [m], got {self.sigmas}")
+        if self.seed_key is None:
+            from wbsafe.scenario import load_scenario
 
-    def param_grid(self) -> list[tuple[tuple[str, float], ...]]:
+            sc = load_scenario(self.scenario, dict(self.overrides), unset=self.unset, check_reach=False)
+            object.__setattr__(self, "seed_key", sc.stream_key)
+
+    @property
+    def key(self) -> str:
+        """The resolved seed key (never None after construction)."""
+        assert self.seed_key is not None
+        return self.seed_key
+
+    def seed(self, sigma: float, index: int) -> int:
+        """The seed of trial ``index`` at ``sigma``: the same for every method and parameter set."""
+        return stable_seed(self.key, float(sigma), int(index))
+
+    def merged(self, other: SweepSpec) -> SweepSpec:
+        """The description of both sweeps' rows: methods, sigmas and parameter values in
+        either, the larger trial count (same scenario, mode, overrides and seed key)."""
+        params = {k: tuple(dict.fromkeys([*self.params.get(k, ()), *other.params.get(k, ())]))
+                  for k in dict.fromkeys([*self.params, *other.params])}
+        return SweepSpec(
+            self.scenario,
+            tuple(dict.fromkeys([*self.methods, *other.methods])),
+            tuple(dict.fromkeys([*self.sigmas, *other.sigmas])),
+            max(self.trials, other.trials),
+            params,
+            self.mode,
+            dict(self.overrides),
+            self.unset,
+            self.seed_key,
+        )
+
+    def param_grid(self) -> list[tuple[tuple[str, Any], ...]]:
         """Every combination of the parameter grid (one empty combination without a grid)."""
         names = sorted(self.params)
         return [tuple(zip(names, combo, strict=True)) for combo in itertools.product(*(self.params[n] for n in names))]
@@ -126,10 +171,11 @@ class SweepSpec:
         overrides = tuple(sorted(self.overrides.items()))
         for i in range(self.trials):
             for sigma in self.sigmas:
-                seed = stable_seed(self.scenario, sigma, i)  # common random numbers across methods
+                seed = self.seed(sigma, i)  # common random numbers across methods and variants
                 for method in self.methods:
                     for params in grid:
-                        out.append(Task(self.scenario, method, float(sigma), params, i, seed, self.mode, overrides))
+                        out.append(Task(self.scenario, method, float(sigma), params, i, seed, self.mode, overrides,
+                                        tuple(self.unset), self.key))
         return out
 
     def to_json(self) -> dict[str, Any]:
@@ -142,6 +188,8 @@ class SweepSpec:
             "params": {k: list(v) for k, v in self.params.items()},
             "mode": self.mode,
             "overrides": dict(self.overrides),
+            "unset": list(self.unset),
+            "seed_key": self.seed_key,
         }
 
     @classmethod
@@ -152,10 +200,24 @@ class SweepSpec:
             tuple(d["methods"]),
             tuple(float(s) for s in d["sigmas"]),
             int(d["trials"]),
-            {k: tuple(float(x) for x in v) for k, v in d.get("params", {}).items()},
+            {k: tuple(param_value(x) for x in v) for k, v in d.get("params", {}).items()},
             d.get("mode"),
             dict(d.get("overrides", {})),
+            tuple(d.get("unset", ())),
+            # a folder written before seeds came from the scenario's name: its seeds came
+            # from the scenario argument itself
+            d.get("seed_key", d["scenario"]),
         )
+
+
+def param_value(x: Any) -> Any:
+    """A grid value as stored: numbers as float (``1`` and ``1.0`` are one cell), strings
+    and booleans as they are."""
+    if isinstance(x, int | float) and not isinstance(x, bool):
+        return float(x)
+    if isinstance(x, str | bool):
+        return x
+    raise ParameterError(f"a parameter value must be a number, a string or a boolean; got {x!r}")
 
 
 def run_task(task: Task) -> dict[str, Any]:
@@ -164,13 +226,14 @@ def run_task(task: Task) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     scenario: Any = task.scenario
-    if task.overrides:
-        scenario = _scenario_with_overrides(task.scenario, json.dumps(task.overrides))
+    if task.overrides or task.unset:
+        scenario = _scenario_with_overrides(task.scenario, json.dumps(task.overrides), json.dumps(task.unset))
     res = run_trial(
         scenario, method=task.method, sigma=task.sigma, seed=task.seed, mode=task.mode, params=dict(task.params)
     )
     row = res.to_row()
-    row.update({"key": task.key, "trial": task.index, "cell_params": json.dumps(dict(task.params), sort_keys=True)})
+    row.update({"key": task.key, "trial": task.index, "cell_params": json.dumps(dict(task.params), sort_keys=True),
+                "seed_key": task.seed_key})
     row["wall_time"] = time.perf_counter() - t0
     row["worker"] = os.getpid()
     return row
@@ -178,12 +241,12 @@ def run_task(task: Task) -> dict[str, Any]:
 
 # ----------------------------------------------------------------------------- rows file
 @functools.lru_cache(maxsize=8)
-def _scenario_with_overrides(name: str, overrides_json: str) -> Any:
-    """The scenario with the overrides (a JSON list of [key, value]) applied, parsed once
-    per worker process."""
+def _scenario_with_overrides(name: str, overrides_json: str, unset_json: str = "[]") -> Any:
+    """The scenario with the keys of ``unset_json`` removed and the overrides (a JSON list of
+    [key, value]) applied, parsed once per worker process."""
     from wbsafe.scenario import load_scenario
 
-    return load_scenario(name, dict(json.loads(overrides_json)))
+    return load_scenario(name, dict(json.loads(overrides_json)), unset=tuple(json.loads(unset_json)))
 
 
 def read_rows(out_dir: str | os.PathLike[str], repair: bool = False) -> list[dict[str, Any]]:
@@ -330,13 +393,19 @@ def run_sweep(
             old = SweepSpec.from_json(json.loads(spec_path.read_text()))
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
             raise ConfigError(f"{spec_path}: unreadable sweep spec ({e}); remove the folder or pick another") from e
-        if (old.scenario, old.mode, dict(old.overrides)) != (spec.scenario, spec.mode, dict(spec.overrides)):
+        if (old.scenario, old.mode, dict(old.overrides), tuple(old.unset), old.seed_key) != (
+            spec.scenario, spec.mode, dict(spec.overrides), tuple(spec.unset), spec.seed_key
+        ):
             raise ConfigError(
                 f"{spec_path}: this folder holds a sweep of scenario {old.scenario!r} "
-                f"(mode {old.mode}, overrides {dict(old.overrides)}); use another --out for "
-                f"{spec.scenario!r} (mode {spec.mode}, overrides {dict(spec.overrides)})"
+                f"(mode {old.mode}, overrides {dict(old.overrides)}, unset {list(old.unset)}, seed key "
+                f"{old.seed_key!r}); use another --out for {spec.scenario!r} (mode {spec.mode}, overrides "
+                f"{dict(spec.overrides)}, unset {list(spec.unset)}, seed key {spec.seed_key!r})"
             )
-    spec_path.write_text(json.dumps(spec.to_json(), indent=2))
+        stored = old.merged(spec)
+    else:
+        stored = spec
+    spec_path.write_text(json.dumps(stored.to_json(), indent=2))
     done_rows = read_rows(out, repair=True)
     done = {r["key"] for r in done_rows}
     todo = [t for t in spec.tasks() if t.key not in done]

@@ -7,9 +7,10 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from wbsafe.exceptions import ParameterError
-from wbsafe.experiments.sweep import SweepSpec, run_sweep, stable_seed
+from wbsafe.experiments.sweep import SweepSpec, param_value, read_rows, run_sweep
 from wbsafe.scenario import load_scenario, parse_override
 
 
@@ -20,13 +21,27 @@ def _floats(text: str, what: str) -> tuple[float, ...]:
         raise ParameterError(f"{what} must be comma-separated numbers, got {text!r}") from None
 
 
-def _params(items: list[str]) -> dict[str, tuple[float, ...]]:
-    out: dict[str, tuple[float, ...]] = {}
+def _grid_value(text: str) -> Any:
+    """One ``--param`` value: a number, ``true``/``false``, or else a string."""
+    t = text.strip()
+    if t in ("true", "false"):
+        return t == "true"
+    try:
+        return param_value(float(t))
+    except ValueError:
+        return t
+
+
+def _params(items: list[str]) -> dict[str, tuple[Any, ...]]:
+    out: dict[str, tuple[Any, ...]] = {}
     for item in items:
         if "=" not in item:
             raise ParameterError(f"--param must look like name=v1,v2,...; got {item!r}")
         name, vals = item.split("=", 1)
-        out[name.strip()] = _floats(vals, f"--param {name}")
+        values = tuple(_grid_value(v) for v in vals.split(",") if v.strip())
+        if not values:
+            raise ParameterError(f"--param {name}: no value given")
+        out[name.strip()] = values
     return out
 
 
@@ -41,15 +56,21 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         params=_params(args.param or []),
         mode=args.mode,
         overrides=dict(parse_override(o) for o in args.set),
+        unset=tuple(args.unset),
     )
-    if spec.overrides:
-        load_scenario(spec.scenario, dict(spec.overrides))  # a bad key or value fails here, not in a worker
-    n_tasks = len(spec.tasks())
+    if spec.overrides or spec.unset:
+        # a bad key or value fails here, not in a worker
+        load_scenario(spec.scenario, dict(spec.overrides), unset=spec.unset)
+    tasks = spec.tasks()
+    done = {r.get("key") for r in read_rows(args.out)} if Path(args.out).exists() else set()
+    n_done = sum(t.key in done for t in tasks)
     print(
-        f"[sweep] {spec.scenario}: {len(spec.methods)} method(s) x {len(spec.sigmas)} sigma(s) x "
-        f"{len(spec.param_grid())} parameter set(s) x {spec.trials} trials = {n_tasks} trials, "
-        f"{args.workers} worker(s), executor {args.executor}, out {args.out}"
-        + (f", overrides {dict(spec.overrides)}" if spec.overrides else ""),
+        f"[sweep] {spec.scenario} (seed key {spec.key!r}): {len(spec.methods)} method(s) x {len(spec.sigmas)} "
+        f"sigma(s) x {len(spec.param_grid())} parameter set(s) x {spec.trials} trials = {len(tasks)} trials, "
+        f"{n_done} already in {args.out}, {len(tasks) - n_done} to run; {args.workers} worker(s), "
+        f"executor {args.executor}"
+        + (f", overrides {dict(spec.overrides)}" if spec.overrides else "")
+        + (f", unset {list(spec.unset)}" if spec.unset else ""),
         flush=True,
     )
     t0 = time.perf_counter()
@@ -79,10 +100,8 @@ def _radius_plot(spec: SweepSpec, out: Path, plot: Callable[..., None]) -> None:
     method = dr[0]
     series = {}
     for sigma in spec.sigmas:
-        scenario = load_scenario(spec.scenario, dict(spec.overrides)) if spec.overrides else spec.scenario
-        res = run_trial(
-            scenario, method=method, sigma=sigma, seed=stable_seed(spec.scenario, sigma, 0), mode=spec.mode
-        )
+        scenario = load_scenario(spec.scenario, dict(spec.overrides), unset=spec.unset)
+        res = run_trial(scenario, method=method, sigma=sigma, seed=spec.seed(sigma, 0), mode=spec.mode)
         r = np.asarray(res.effective_radius, dtype=float)
         if r.ndim > 1:
             r = np.nanmean(r, axis=1)
@@ -105,15 +124,24 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--param",
         action="append",
         metavar="NAME=V1,V2",
-        help="sweep a filter parameter (repeatable), e.g. --param kappa=0.5,1,2",
+        help="sweep a filter parameter (repeatable): numbers, true/false or strings, e.g. --param kappa=0.5,1,2 "
+        "--param ambiguity=joint,per-block --param geometry=link-points",
     )
     p.add_argument(
         "--set",
         action="append",
         metavar="KEY=VALUE",
         default=[],
-        help="override a scenario key for every trial, e.g. --set sensor.dropout_prob=0.5 (repeatable; "
-        "TOML values); seeds do not depend on it, so a fault sweep meets the fault-free sweep's draws",
+        help="override a scenario key for every trial, e.g. --set sensor.dropout_prob=0.5 or a whole table "
+        "--set 'tracker={accel_psd=0.3}' (repeatable; TOML values); seeds do not depend on it, so a fault "
+        "sweep meets the fault-free sweep's draws",
+    )
+    p.add_argument(
+        "--unset",
+        action="append",
+        metavar="KEY",
+        default=[],
+        help="remove a scenario key for every trial before --set applies, e.g. --unset tracker.process_std",
     )
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel workers")
     p.add_argument("--executor", choices=["local", "ray"], default="local", help="local processes or Ray")

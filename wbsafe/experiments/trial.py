@@ -15,8 +15,9 @@ Per control step ``k`` (time ``t = k dt``), in this order:
    measured yet is unknown to the filter); with an oracle sensor (``noise_std = 0``) the
    filter gets the true state with zero covariance instead;
 4. the nominal command, :meth:`SafetyFilter.solve` (method ``"none"``: unfiltered);
-5. the CBF condition under the TRUE obstacle state: the capsule pairs within the filter's
-   influence distance of the true centres, ``barrier.G(u, true xi, true v) > 1e-6``
+5. the CBF condition under the TRUE obstacle state: the filter's own pairs (its capsules,
+   or its points with ``geometry="link-points"``) within its influence distance of the true
+   centres, ``barrier.G(u, true xi, true v) > 1e-6``
    [m^2/s] for any of them is a violation at that step;
 6. the simulator applies ``u`` (kinematic or MuJoCo), the obstacles move on.
 
@@ -516,28 +517,15 @@ def run_trial(
             freeze_after=s.freeze_after,
             freeze_duration=s.freeze_duration,
         )
-        tr = sc.tracker
-        Q = tr.Q_matrix()
-        trackers = [
-            ObstacleTracker(
-                dt,
-                s.noise_std,
-                accel_std=None if Q is not None else tr.accel_std,
-                Q=Q,
-                init_vel_std=tr.init_vel_std,
-                gate_prob=tr.gate_prob,
-                reject_repeats=tr.reject_repeats,
-                reinit_after=tr.reinit_after,
-            )
-            for _ in range(m)
-        ]
+        trackers = [ObstacleTracker(dt, s.noise_std, **sc.tracker.tracker_kwargs()) for _ in range(m)]
 
     truth = GroundTruthDistance(robot, exact_distance=exact_distance)
     n_max = sc.n_steps
     T_cap = n_max + 1
     L = len(robot.capsules)
     link_names = tuple(c.link for c in robot.capsules)
-    fixed = robot.capsule_fixed
+    filter_robot = sf.robot if sf is not None else robot  # link-points: the points, not the capsules
+    filter_fixed = filter_robot.capsule_fixed
     link_d = np.full((T_cap, L), np.inf)
     ee_path = np.zeros((T_cap, 3))
     viol = np.zeros(T_cap, dtype=bool)
@@ -638,12 +626,13 @@ def run_trial(
                 u, status = u_nom, "unfiltered"
             statuses.append(status)
 
-            # ---- the CBF condition under the true obstacle state
+            # ---- the CBF condition under the true obstacle state, on the filter's own geometry
             if m:
-                sel = (cp.distance <= influence) & ~fixed[cp.capsule]
+                fp = cp if filter_robot is robot else filter_robot.kinematics(q).obstacle_pairs(P, radii)
+                sel = (fp.distance <= influence) & ~filter_fixed[fp.capsule]
                 if sel.any():
-                    geom = PairGeometry.trusted(cp.p[sel], cp.J[sel], cp.d_s[sel], cp.obstacle[sel])
-                    G = barrier.G(u, geom, P[cp.obstacle[sel]], V[cp.obstacle[sel]])
+                    geom = PairGeometry.trusted(fp.p[sel], fp.J[sel], fp.d_s[sel], fp.obstacle[sel])
+                    G = barrier.G(u, geom, P[fp.obstacle[sel]], V[fp.obstacle[sel]])
                     gmax[k] = float(np.max(G))
                     viol[k] = gmax[k] > G_TOL
 
