@@ -1064,3 +1064,69 @@ def test_compiled_slack_qp_equals_the_relaxed_problem(panda: Robot, method: str)
     np.testing.assert_allclose(res.slack, np.maximum(ref.x[panda.nv :], 0.0), atol=1e-5)
     assert len(res.self_margin) > 0
     assert res.slack.shape == (len(res.pairs) + len(res.self_margin),) and res.slack[: len(res.pairs)].max() > 0
+
+
+# ---------------------------------------------------------------- link points (the released code's geometry)
+RELEASED_POINTS = ["forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link"]
+RELEASED_START = np.array([1.0, -1.57, 1.57, -1.57, -1.57, 0.0])
+
+
+def test_link_points_sit_at_the_urdf_centres_of_mass(ur3: Robot) -> None:
+    pts = ur3.with_link_points(RELEASED_POINTS, at="com")
+    assert [c.link for c in pts.capsules] == RELEASED_POINTS
+    assert np.all(pts.capsule_radius == 0.0) and pts.self_collision_pairs.shape == (0, 2)
+    kin = pts.kinematics(RELEASED_START)
+    np.testing.assert_array_equal(kin.a, kin.b)  # zero-length segments
+    forearm = ur3.frame_placement(RELEASED_START, "forearm_link")
+    # ur3_robot.urdf: forearm_link <inertial><origin xyz="0 0 0.106625">, the wrists at their origins
+    np.testing.assert_allclose(kin.a[0], forearm.act(np.array([0.0, 0.0, 0.106625])), atol=1e-12)
+    np.testing.assert_allclose(kin.a[3], ur3.frame_placement(RELEASED_START, "wrist_3_link").translation, atol=1e-12)
+    origin = ur3.with_link_points(["forearm_link"], at="origin").kinematics(RELEASED_START)
+    np.testing.assert_allclose(origin.a[0], forearm.translation, atol=1e-12)
+    assert len(ur3.capsules) == 8 and ur3.capsule_radius.min() > 0  # the robot itself is unchanged
+
+
+def test_link_points_constrain_only_their_points(ur3: Robot) -> None:
+    """A sphere by the elbow end of the forearm, far from its centre of mass: the whole-body
+    filter brakes the motion towards it, the point filter does not see it; a sphere at a point
+    is kept away, with the point's CBF condition holding at the output."""
+    kin = ur3.kinematics(RELEASED_START)
+    k = [c.link for c in ur3.capsules].index("forearm_link")
+    com = ur3.with_link_points(["forearm_link"], at="com").kinematics(RELEASED_START).a[0]
+    end = max((kin.a[k], kin.b[k]), key=lambda e: float(np.linalg.norm(e - com)))  # the capsule end far from the CoM
+    away = (end - com) / np.linalg.norm(end - com)
+    centre = end + away * (ur3.capsule_radius[k] + 0.05 + 0.03)
+    J = pin.computeFrameJacobian(ur3.model, ur3.data, RELEASED_START, ur3.frame_id("forearm_link"),
+                                 pin.LOCAL_WORLD_ALIGNED)[:3]
+    u_nom = np.linalg.pinv(J) @ (2.0 * away)  # drive the forearm towards the sphere
+    obstacle = [Obstacle.known(centre, 0.05)]
+    whole = SafetyFilter(ur3, method="fixed-margin", margin=0.0, alpha=10.0)
+    points = SafetyFilter(ur3, method="fixed-margin", margin=0.0, alpha=10.0, geometry="link-points",
+                          points=RELEASED_POINTS, point_at="com", influence_distance=10.0)
+    assert points.self_collision is False and points.geometry == "link-points"
+    assert np.linalg.norm(whole.solve(RELEASED_START, u_nom, obstacle).u - u_nom) > 0.1
+    r = points.solve(RELEASED_START, u_nom, obstacle)
+    np.testing.assert_allclose(r.u, np.clip(u_nom, -ur3.velocity_limit, ur3.velocity_limit), atol=1e-9)
+    # a sphere 5 cm beyond the wrist-3 point, the point moving into it: the point's row holds
+    w3 = points.robot.kinematics(RELEASED_START).a[3]
+    J3 = pin.computeFrameJacobian(ur3.model, ur3.data, RELEASED_START, ur3.frame_id("wrist_3_link"),
+                                  pin.LOCAL_WORLD_ALIGNED)[:3]
+    toward = np.array([0.0, 0.0, 1.0])
+    res = points.solve(RELEASED_START, np.linalg.pinv(J3) @ toward, [Obstacle.known(w3 + 0.1 * toward, 0.05)])
+    delta = w3 - (w3 + 0.1 * toward)
+    G = -2 * delta @ (J3 @ res.u) - 10.0 * (delta @ delta - 0.05**2)
+    assert G <= 1e-7 and res.status in (FilterStatus.SOLVED, FilterStatus.RELAXED)
+    assert np.linalg.norm(res.u - np.linalg.pinv(J3) @ toward) > 0.1
+
+
+def test_link_points_errors(ur3: Robot) -> None:
+    with pytest.raises(ParameterError, match=r"geometry='link-points' needs points"):
+        SafetyFilter(ur3, geometry="link-points")
+    with pytest.raises(ParameterError, match="geometry must be one of"):
+        SafetyFilter(ur3, geometry="spheres")
+    with pytest.raises(WbsafeError, match="no_such_link"):
+        SafetyFilter(ur3, geometry="link-points", points=["no_such_link"])
+    with pytest.raises(ParameterError, match="each link at most once"):
+        ur3.with_link_points(["wrist_1_link", "wrist_1_link"])
+    with pytest.raises(ParameterError, match="at must be 'origin' or 'com'"):
+        ur3.with_link_points(["wrist_1_link"], at="tip")

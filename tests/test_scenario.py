@@ -123,6 +123,15 @@ def assert_config_error(path: Path, key: str, *problem: str) -> None:
         (("[task]", "[sensor]\noracle = 1\n[task]"), "sensor.oracle", "expected true or false"),
         (("[task]", '[nominal]\ncontroller = "rrt"\n[task]'), "nominal.controller", "expected one of 'mink'"),
         (("[task]", '[simulation]\nmode = "bullet"\n[task]'), "simulation.mode", "expected one of"),
+        (("time_limit = 1.0", "time_limit = 1.0\nmax_steps = 10"), "max_steps", "at most one of time_limit"),
+        (("time_limit = 1.0", "max_steps = 2.5"), "max_steps", "expected an integer >= 1"),
+        (('robot = "panda"', 'robot = "panda"\nee_frame = "hand"'), "ee_frame", "unknown frame 'hand'"),
+        (("[task]", '[filter]\ngeometry = "link-points"\n[task]'), "filter.points", "needs points"),
+        (("[task]", '[filter]\ngeometry = "link-points"\npoints = ["elbow"]\n[task]'), "filter.points",
+         "unknown link 'elbow'"),
+        (("[task]", '[filter]\nambiguity = "wide"\n[task]'), "filter.ambiguity", "expected one of"),
+        (("[task]", '[tracker]\npredict = "later"\n[task]'), "tracker.predict", "expected one of"),
+        (("[task]", "[tracker]\naccel_psd = 1.0\nQ = 1\n[task]"), "tracker.Q", "at most one"),
     ],
 )
 def test_bad_files_name_file_key_and_problem(tmp_path: Path, edit: tuple[str, str], key: str, problem: str) -> None:
@@ -169,3 +178,14 @@ def test_override_errors_name_the_key(tmp_path: Path) -> None:
     assert str(path) in msg and "(with overrides)" in msg and "key 'obstacles[0].radius'" in msg
     with pytest.raises(ConfigError, match="index '3' is not in the list of 1 entries"):
         load_scenario(path, {"obstacles.3.radius": 0.1})
+
+
+def test_released_scenario_keys() -> None:
+    sc = load_scenario("paper-ur3-released")
+    assert sc.n_steps == 1000 and sc.time_limit == pytest.approx(1000 / 240)
+    assert sc.load_robot().ee_frame == "wrist_3_link" and sc.stream_key == "paper-ur3-released"
+    assert sc.tracker.predict == "on-reading" and sc.tracker.init == "prior" and sc.tracker.init_pos_std == 1.0
+    assert sc.filter.points == ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
+    kw = sc.filter.kwargs()
+    assert kw["geometry"] == "capsules" and kw["point_at"] == "com" and kw["influence_distance"] == 10.0
+    assert load_scenario("paper-ur3").load_robot().ee_frame == "tool0"  # the spec's frame when not set

@@ -215,3 +215,17 @@ def test_wbsafe_run_prints_a_summary(tmp_path: Path) -> None:
 def test_trial_result_type(crossing: Scenario) -> None:
     r = run_trial(crossing.with_overrides({"time_limit": 0.05}), seed=0)
     assert isinstance(r, TrialResult) and r.outcome == "stuck" and r.n_steps == 5
+
+
+def test_wbsafe_run_step_limit_and_unset(tmp_path: Path) -> None:
+    """--max-steps on a file with a time limit replaces it; --unset removes a key before --set."""
+    from wbsafe.cli import main
+
+    out = tmp_path / "r.json"
+    argv = ["run", "paper-ur3-released", "--method", "dr-radius", "--sigma", "0.05", "--max-steps", "12",
+            "--unset", "tracker.process_std", "--set", "tracker.accel_psd=0.5", "--quiet", "--json", str(out)]
+    assert main(argv) == 0
+    row = json.loads(out.read_text())["row"]
+    assert row["n_steps"] == 12 and row["outcome"] == "stuck"
+    assert main(["run", "paper-ur3-released", "--time-limit", "0.05", "--quiet", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["row"]["n_steps"] == 12  # ceil(0.05 s * 240 Hz)
