@@ -124,7 +124,7 @@ def _run_readings(readings: np.ndarray, dt: float, between: int, **kw: Any) -> n
 def test_belief_at_a_reading_does_not_depend_on_the_prediction_rate(model: dict, consistent: bool) -> None:
     """The same 48 Hz readings, predicted at 48 Hz and at 240 Hz: equal covariances at the
     reading instants with the continuous model; the discrete model (the mutant) differs."""
-    readings = np.random.default_rng(4).normal(scale=0.05, size=(60, 3)) + [0.5, 0.1, 0.3]
+    readings = np.random.default_rng(4).normal(scale=0.05, size=(60, 3)) + np.array([0.5, 0.1, 0.3])
     at_48 = _run_readings(readings, 1 / 48, 0, **{k: v for k, v in model.items() if k != "predict"})
     at_240 = _run_readings(readings, 1 / 240, 4, **model)
     rel = np.max(np.abs(at_240 - at_48)) / np.max(np.abs(at_48))
@@ -138,7 +138,7 @@ def test_on_reading_prediction_holds_and_matches_the_released_filter() -> None:
     """predict='on-reading', Q per update, prior N(0, I6): the paper's released filter, step
     by step (predict then update at every reading, nothing in between)."""
     dt_kf, sigma = 5 / 240, 0.05
-    readings = np.random.default_rng(5).normal(scale=sigma, size=(200, 3)) + [0.53, 0.0, 0.26]
+    readings = np.random.default_rng(5).normal(scale=sigma, size=(200, 3)) + np.array([0.53, 0.0, 0.26])
     t = ObstacleTracker(1 / 240, sigma, Q=0.015**2 * np.eye(6), predict="on-reading", init="prior",
                         init_pos_std=1.0, init_vel_std=1.0, reject_repeats=False)
     # the released filter, written out
@@ -146,6 +146,7 @@ def test_on_reading_prediction_holds_and_matches_the_released_filter() -> None:
     F = np.eye(6)
     F[:3, 3:] = dt_kf * np.eye(3)
     H = np.hstack([np.eye(3), np.zeros((3, 3))])
+    prev = None
     for n, y in enumerate(readings):
         if n:  # the released filter also predicts before its first reading; see the docstring of init
             x, P = F @ x, F @ P @ F.T + 0.015**2 * np.eye(6)
@@ -156,6 +157,7 @@ def test_on_reading_prediction_holds_and_matches_the_released_filter() -> None:
             for _ in range(4):
                 held = t.update(None)
                 assert t.last_status is TrackStatus.HELD
+            assert prev is not None
             np.testing.assert_array_equal(held.mean, prev.mean)  # held, not predicted
         b = t.update(y)
         np.testing.assert_allclose(b.mean, x, rtol=1e-9, atol=1e-12)

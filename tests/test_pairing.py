@@ -93,7 +93,7 @@ def test_set_replaces_a_table_and_unset_removes_a_key():
                           check_reach=False)
     assert unset.tracker.accel_std == 0.3 and unset.tracker.process_std is None
     assert unset.tracker.predict == "on-reading"  # the rest of the table stays
-    with pytest.raises(ConfigError, match="key 'tracker.nothing': cannot unset"):
+    with pytest.raises(ConfigError, match=r"key 'tracker\.nothing': cannot unset"):
         load_scenario("paper-ur3-released", unset=["tracker.nothing"], check_reach=False)
     again = base.with_overrides({}, unset=["tracker.process_std"], check_reach=False)
     assert again.tracker.process_std is None and again.tracker.accel_psd is None
