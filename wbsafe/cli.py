@@ -1,4 +1,4 @@
-"""The ``wbsafe`` command line: ``robots``, ``inspect``, ``bench``, ``run``, ``sweep``."""
+"""The ``wbsafe`` command line: ``robots``, ``inspect``, ``bench``, ``run``, ``sweep``, ``clearance``."""
 
 from __future__ import annotations
 
@@ -72,7 +72,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: Modules that add sub-commands: each has ``register(subparsers)``.
-_COMMAND_MODULES = ["wbsafe.bench", "wbsafe.experiments.run_cli", "wbsafe.experiments.sweep_cli"]
+_COMMAND_MODULES = [
+    "wbsafe.bench",
+    "wbsafe.experiments.run_cli",
+    "wbsafe.experiments.sweep_cli",
+    "wbsafe.experiments.clearance",
+]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
