@@ -254,3 +254,75 @@ def plot_effective_radius(
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+@dataclass(frozen=True)
+class PairedOutcomes:
+    """Two cells compared trial by trial on the same seeds (one sigma).
+
+    Attributes:
+        sigma: sensor noise [m]; n: trials present in both cells (matched by seed).
+        table: ``table[a][b]``: trials with outcome ``a`` under A and ``b`` under B.
+        collision_a_only, collision_b_only: discordant collision pairs.
+        collision_p: exact two-sided McNemar p-value of the collision difference.
+        time_to_goal_ratio_median: median over trials both reached of ``t_A / t_B``.
+    """
+
+    sigma: float
+    n: int
+    table: dict[str, dict[str, int]]
+    collision_a_only: int
+    collision_b_only: int
+    collision_p: float
+    time_to_goal_ratio_median: float
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Exact two-sided McNemar p-value for ``b`` and ``c`` discordant pairs."""
+    from scipy.stats import binom
+
+    n = b + c
+    return 1.0 if n == 0 else float(min(1.0, 2.0 * binom.cdf(min(b, c), n, 0.5)))
+
+
+def paired_outcomes(rows_a: Iterable[Mapping[str, Any]], rows_b: Iterable[Mapping[str, Any]]) -> list[PairedOutcomes]:
+    """Compare two cells' rows trial by trial: rows are matched by ``(sigma, seed)``, so the
+    comparison is paired (the same obstacle and noise streams) whatever sweep each came from."""
+    by_b = {(float(r["sigma"]), int(r["seed"])): r for r in rows_b}
+    per_sigma: dict[float, list[tuple[Mapping[str, Any], Mapping[str, Any]]]] = defaultdict(list)
+    for r in rows_a:
+        key = (float(r["sigma"]), int(r["seed"]))
+        if key in by_b:
+            per_sigma[key[0]].append((r, by_b[key]))
+    out = []
+    for sigma, pairs in sorted(per_sigma.items()):
+        table = {a: {b: 0 for b in OUTCOMES} for a in OUTCOMES}
+        ratios = []
+        for ra, rb in pairs:
+            table[ra["outcome"]][rb["outcome"]] += 1
+            if ra["outcome"] == rb["outcome"] == "success":
+                ratios.append(float(ra["time_to_goal"]) / float(rb["time_to_goal"]))
+        a_only = sum(table["collision"][o] for o in OUTCOMES if o != "collision")
+        b_only = sum(table[o]["collision"] for o in OUTCOMES if o != "collision")
+        out.append(PairedOutcomes(sigma, len(pairs), table, a_only, b_only, mcnemar_exact(a_only, b_only),
+                                  float(np.median(ratios)) if ratios else math.nan))
+    return out
+
+
+def paired_markdown(results: Sequence[PairedOutcomes], label_a: str, label_b: str) -> str:
+    """A Markdown table of :func:`paired_outcomes`."""
+    lines = [
+        f"A = {label_a}; B = {label_b}",
+        "",
+        "| sigma [m] | paired trials | A success / collision / stuck | B success / collision / stuck | "
+        "A collides, B not | B collides, A not | McNemar p (collision) | median t_goal A/B |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        a = [sum(r.table[o].values()) for o in OUTCOMES]
+        b = [sum(r.table[x][o] for x in OUTCOMES) for o in OUTCOMES]
+        lines.append(
+            f"| {r.sigma:g} | {r.n} | {' / '.join(map(str, a))} | {' / '.join(map(str, b))} | "
+            f"{r.collision_a_only} | {r.collision_b_only} | {r.collision_p:.2g} | {r.time_to_goal_ratio_median:.3f} |"
+        )
+    return "\n".join(lines) + "\n"

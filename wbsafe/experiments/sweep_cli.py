@@ -109,8 +109,53 @@ def _radius_plot(spec: SweepSpec, out: Path, plot: Callable[..., None]) -> None:
     plot(series, out / "effective_radius.png", f"{spec.scenario}: {method} effective safety radius (trial 0)")
 
 
+def _select(text: str) -> tuple[Path, str, dict[str, Any]]:
+    """``DIR:METHOD[:k=v,...]`` as (folder, method, parameters)."""
+    parts = text.split(":")
+    if len(parts) not in (2, 3) or not parts[1]:
+        raise ParameterError(f"expected DIR:METHOD or DIR:METHOD:k=v,..., got {text!r}")
+    params: dict[str, Any] = {}
+    if len(parts) == 3 and parts[2]:
+        for item in parts[2].split(","):
+            if "=" not in item:
+                raise ParameterError(f"expected k=v in {text!r}, got {item!r}")
+            k, v = item.split("=", 1)
+            params[k.strip()] = _grid_value(v)
+    return Path(parts[0]), parts[1], params
+
+
+def _cell_rows(text: str) -> list[dict[str, Any]]:
+    import json
+
+    folder, method, params = _select(text)
+    rows = [r for r in read_rows(folder) if r.get("method") == method
+            and all(json.loads(r.get("cell_params", "{}")).get(k) == v for k, v in params.items())]
+    if not rows:
+        raise ParameterError(f"{text}: no rows of method {method!r} with {params or 'any parameters'} in {folder}")
+    return rows
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from wbsafe.experiments.summary import paired_markdown, paired_outcomes
+
+    results = paired_outcomes(_cell_rows(args.a), _cell_rows(args.b))
+    if not results:
+        raise ParameterError(f"{args.a} and {args.b} share no (sigma, seed): they are not paired")
+    print(paired_markdown(results, args.a, args.b))
+    return 0
+
+
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add ``wbsafe sweep`` to the CLI."""
+    """Add ``wbsafe sweep`` and ``wbsafe compare`` to the CLI."""
+    c = sub.add_parser(
+        "compare",
+        help="compare two sweep cells trial by trial on the same seeds",
+        description="Paired comparison of two cells (from one sweep folder or two folders with the same seed key): "
+        "outcomes per sigma, discordant collisions with an exact McNemar test, median time-to-goal ratio.",
+    )
+    c.add_argument("a", help="cell A as DIR:METHOD[:k=v,...], e.g. out/sw:dr-radius:geometry=link-points")
+    c.add_argument("b", help="cell B, same form")
+    c.set_defaults(func=_cmd_compare)
     p = sub.add_parser("sweep", help="Monte Carlo study: every method x sigma x parameter cell, many trials each")
     p.add_argument("--scenario", default="panda-crossing", help="scenario name or file (default: panda-crossing)")
     p.add_argument(
