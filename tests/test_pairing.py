@@ -134,3 +134,27 @@ def test_sweep_header_counts_what_will_run(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "= 3 trials, 2 already in" in text and "1 to run" in text
     assert "seed key 'paper-ur3-released'" in text
+
+
+def test_paired_outcomes_match_by_seed_and_count_discordant_collisions(tmp_path, capsys):
+    from wbsafe.cli import main
+    from wbsafe.experiments.summary import mcnemar_exact, paired_outcomes
+
+    def row(method, seed, outcome, t=1.0, sigma=0.1, params="{}"):
+        return {"method": method, "seed": seed, "sigma": sigma, "outcome": outcome, "time_to_goal": t,
+                "key": f"{method}|{sigma}|{params}|{seed}", "cell_params": params}
+
+    a = [row("A", 1, "collision"), row("A", 2, "collision"), row("A", 3, "success", 2.0), row("A", 4, "stuck"),
+         row("A", 9, "collision")]  # seed 9 has no partner
+    b = [row("B", 4, "collision"), row("B", 3, "success", 1.0), row("B", 2, "success"), row("B", 1, "collision")]
+    (res,) = paired_outcomes(a, b)
+    assert res.n == 4 and res.collision_a_only == 1 and res.collision_b_only == 1
+    assert res.table["collision"]["collision"] == 1 and res.table["stuck"]["collision"] == 1
+    assert res.time_to_goal_ratio_median == 2.0 and res.collision_p == 1.0
+    assert mcnemar_exact(0, 10) == pytest.approx(2 * 0.5**10) and mcnemar_exact(0, 0) == 1.0
+    folder = tmp_path / "rows"
+    folder.mkdir()
+    (folder / "rows.jsonl").write_text("\n".join(json.dumps(r) for r in a + b) + "\n")
+    assert main(["compare", f"{folder}:A", f"{folder}:B"]) == 0
+    assert "| 0.1 | 4 | 1 / 2 / 1 | 2 / 2 / 0 | 1 | 1 | 1 | 2.000 |" in capsys.readouterr().out
+    assert main(["compare", f"{folder}:A:kappa=2", f"{folder}:B"]) == 2  # no such cell: a clean error
