@@ -24,6 +24,7 @@ from wbsafe.barriers import (
     Constraint,
     ConstraintBatch,
     DrcbfBarrier,
+    DrcbfDirBarrier,
     DrcbfTightBarrier,
     DrRadiusBarrier,
     FixedMarginBarrier,
@@ -172,6 +173,7 @@ def test_registry_names_and_classes() -> None:
         "dr-radius": DrRadiusBarrier,
         "drcbf": DrcbfBarrier,
         "drcbf-tight": DrcbfTightBarrier,
+        "drcbf-dir": DrcbfDirBarrier,
     }
     for name, cls in BARRIERS.items():
         b = make_barrier(name)
@@ -198,7 +200,7 @@ def test_defaults() -> None:
 def test_make_barrier_unknown_name_lists_valid_ones() -> None:
     with pytest.raises(
         ParameterError,
-        match=r"unknown barrier 'cbf'; valid names: dr-radius, drcbf, drcbf-tight, fixed-margin, nominal",
+        match=r"unknown barrier 'cbf'; valid names: dr-radius, drcbf, drcbf-dir, drcbf-tight, fixed-margin, nominal",
     ):
         make_barrier("cbf")
     with pytest.raises(

@@ -43,6 +43,8 @@ Process noise and prediction times (``docs/maths.md``, "The tracker"):
 
 from __future__ import annotations
 
+import collections
+import functools
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -84,12 +86,17 @@ class Belief:
         mean: ``(xi, v)``, shape (6,): position [m] then velocity [m/s].
         cov: Covariance, shape (6, 6), symmetric positive semi-definite
             (position block [m^2], velocity block [m^2/s^2]).
+        calibration: How much larger than ``cov`` the tracker's recent errors say the true
+            covariance may be (an upper confidence bound on the scale; 1: no evidence
+            either way; ``docs/maths.md``, "Calibrated ambiguity"). Used by the DR methods
+            with ``kappa="auto"``.
     """
 
     # Plain ndarray annotations: the constructor accepts any float array and stores a
     # read-only float64 copy.
     mean: np.ndarray
     cov: np.ndarray
+    calibration: float = 1.0
 
     def __post_init__(self) -> None:
         mean = np.array(self.mean, dtype=np.float64)
@@ -100,13 +107,17 @@ class Belief:
         cov = np.array(validate_covariance(self.cov, "Belief cov"), dtype=np.float64)
         if cov.shape != (6, 6):
             raise ShapeError(f"Belief cov must have shape (6, 6); got {cov.shape}")
+        cal = float(self.calibration)
+        if not (math.isfinite(cal) and cal > 0):
+            raise ParameterError(f"Belief calibration must be a positive finite scale; got {self.calibration!r}")
         mean.setflags(write=False)
         cov.setflags(write=False)
         object.__setattr__(self, "mean", mean)
         object.__setattr__(self, "cov", cov)
+        object.__setattr__(self, "calibration", cal)
 
     @classmethod
-    def _trusted(cls, mean: NDArray[np.float64], cov: NDArray[np.float64]) -> Belief:
+    def _trusted(cls, mean: NDArray[np.float64], cov: NDArray[np.float64], calibration: float = 1.0) -> Belief:
         """Wrap arrays the tracker produced itself, skipping the eigenvalue check.
 
         The filter's covariance is PSD by construction (Joseph-form update,
@@ -115,7 +126,7 @@ class Belief:
         """
         mean.setflags(write=False)
         cov.setflags(write=False)
-        return assemble(cls, mean=mean, cov=cov)
+        return assemble(cls, mean=mean, cov=cov, calibration=calibration)
 
     @property
     def position(self) -> NDArray[np.float64]:
@@ -197,6 +208,25 @@ def white_noise_acceleration_Q(dt: float, accel_std: float) -> NDArray[np.float6
     return np.kron(block, np.eye(3)).astype(np.float64, copy=False)
 
 
+@functools.lru_cache(maxsize=64)
+def _chi2_lower(dof: int) -> float:
+    """The 5 % quantile of chi-square with ``dof`` degrees of freedom."""
+    return float(chi2.ppf(0.05, dof))
+
+
+def _reading_cov(R: ArrayLike) -> NDArray[np.float64]:
+    """A reading's covariance as a (3, 3) positive definite array, or a clear error."""
+    from wbsafe.exceptions import CovarianceError
+
+    arr = np.array(validate_covariance(R, "measurement covariance R"), dtype=np.float64)
+    if arr.shape != (3, 3):
+        raise ShapeError(f"measurement covariance R must have shape (3, 3); got {arr.shape}")
+    if float(np.linalg.eigvalsh(arr)[0]) <= 0.0:
+        raise CovarianceError("measurement covariance R must be positive definite (a reading with zero noise "
+                              "in some direction cannot be fused)")
+    return arr
+
+
 def continuous_white_noise_Q(tau: float, accel_psd: float) -> NDArray[np.float64]:
     """Continuous white-noise-acceleration process noise over ``tau``, order (x, y, z, vx, vy, vz).
 
@@ -253,6 +283,8 @@ class ObstacleTracker:
             the world origin, as the paper's released filter), taken to hold at the first
             reading, which is fused into it by a normal Kalman update.
         predict: ``"every-step"`` (default) or ``"on-reading"`` (module docstring).
+        calibration_window: Number of recent normalised innovations behind
+            :attr:`Belief.calibration` (default 20 readings).
 
     Attributes:
         last_status: Status of the latest :meth:`update` (``None`` before the first).
@@ -276,8 +308,13 @@ class ObstacleTracker:
         init_pos_std: float | None = None,
         init: str = "reading",
         predict: str = "every-step",
+        calibration_window: int = 20,
     ) -> None:
         self._dt = _check_positive("dt", dt, "s")
+        if isinstance(calibration_window, bool) or int(calibration_window) != calibration_window \
+                or calibration_window < 1:
+            raise ParameterError(f"calibration_window must be an integer >= 1; got {calibration_window!r}")
+        self._nis_window: collections.deque[float] = collections.deque(maxlen=int(calibration_window))
         if predict not in PREDICT_MODES:
             raise ParameterError(f"predict must be one of {list(PREDICT_MODES)}; got {predict!r}")
         if init not in INIT_MODES:
@@ -291,8 +328,7 @@ class ObstacleTracker:
         self._rejections = 0
         self._meas_std = _check_positive("meas_std", meas_std, "m")
         self._init_vel_std = _check_positive("init_vel_std", init_vel_std, "m/s")
-        self._init_pos_std = (self._meas_std if init_pos_std is None
-                              else _check_positive("init_pos_std", init_pos_std, "m"))
+        self._init_pos_std = None if init_pos_std is None else _check_positive("init_pos_std", init_pos_std, "m")
         given = [n for n, v in (("accel_std", accel_std), ("Q", Q), ("accel_psd", accel_psd)) if v is not None]
         if len(given) > 1:
             raise ParameterError(f"give at most one of accel_std, Q and accel_psd; got {' and '.join(given)}")
@@ -401,22 +437,35 @@ class ObstacleTracker:
         self._last_z = None
         self._rejections = 0
         self._pending = 0
+        self._nis_window.clear()
         self.last_status = None
         self.last_nis = None
 
-    def _initialise(self, z: NDArray[np.float64]) -> None:
+    @property
+    def calibration(self) -> float:
+        """Upper 95% confidence bound on the scale ``c`` of the innovation covariance from the
+        recent normalised innovations: if the innovations are ``N(0, c S)``, their NIS sum
+        over ``n`` readings is ``c chi2(3 n)``, so ``c <= sum / chi2.ppf(0.05, 3 n)`` with 95 %
+        confidence. 1 before any innovation; clipped to [0.25, 100]."""
+        n = len(self._nis_window)
+        if n == 0:
+            return 1.0
+        return float(min(max(sum(self._nis_window) / _chi2_lower(3 * n), 0.25), 100.0))
+
+    def _initialise(self, z: NDArray[np.float64], R3: NDArray[np.float64]) -> None:
         """Belief ``N((z, 0), P0)``, or with ``init="prior"`` the prior ``N(0, P0)`` updated
-        with ``z``; ``P0 = diag(init_pos_std^2 I, init_vel_std^2 I)``."""
+        with ``z``; ``P0 = diag(init_pos_std^2 I, init_vel_std^2 I)``, the position block the
+        reading's ``R`` when ``init_pos_std`` is not given."""
         x0 = np.zeros((6, 1))
         p0 = np.zeros((6, 6))
-        p0[:3, :3] = self._init_pos_std**2 * np.eye(3)
+        p0[:3, :3] = R3 if self._init_pos_std is None else self._init_pos_std**2 * np.eye(3)
         p0[3:, 3:] = self._init_vel_std**2 * np.eye(3)
         if not self._init_prior:
             x0[:3, 0] = z
         self._kf.x = x0
         self._kf.P = p0
         if self._init_prior:
-            self._kf.update(z)
+            self._kf.update(z, R=R3)
             self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
         self._initialised = True
         self.last_nis = None
@@ -435,22 +484,27 @@ class ObstacleTracker:
         """Advance one step without a measurement (same as ``update(None)``)."""
         return self.update(None)
 
-    def update(self, y: ArrayLike | None) -> Belief:
+    def update(self, y: ArrayLike | None, R: ArrayLike | None = None) -> Belief:
         """Advance one step of ``dt`` and fuse the position measurement ``y``.
 
         Args:
             y: Measured obstacle position [m], shape (3,), or ``None`` when missing.
+            R: This reading's noise covariance [m^2], shape (3, 3), symmetric positive
+                definite (e.g. a camera's, anisotropic and range-dependent); default
+                ``meas_std^2 I``.
 
         Returns:
             The new belief; :attr:`last_status` says what was done with ``y``.
 
         Raises:
-            ShapeError: ``y`` is not ``None`` and not of shape (3,).
+            ShapeError: ``y`` is not ``None`` and not of shape (3,), or ``R`` not (3, 3).
+            CovarianceError: ``R`` is not symmetric positive definite.
             NotInitialisedError: no finite measurement has been seen yet and ``y`` is
                 ``None`` or non-finite.
         """
         z: NDArray[np.float64] | None = None
         status = TrackStatus.PREDICTED
+        R3 = self._R3 if R is None else _reading_cov(R)
         if y is not None:
             z = np.asarray(y, dtype=np.float64)
             if z.shape != (3,):
@@ -473,7 +527,7 @@ class ObstacleTracker:
                     f"ObstacleTracker has no belief yet: the first update needs a finite "
                     f"measurement of shape (3,); got {got}"
                 )
-            self._initialise(z)
+            self._initialise(z, R3)
             status = TrackStatus.INITIALISED
         elif z is None and self._predict_on_reading:
             # no reading: hold the belief; the next reading predicts over the whole gap
@@ -491,30 +545,32 @@ class ObstacleTracker:
                 # Gate on the innovation before filterpy touches the state, so a rejected
                 # measurement leaves exactly the prediction (H = [I 0] makes S a slice).
                 nu = z - kf.x[:3, 0]
-                S = kf.P[:3, :3] + self._R3
+                S = kf.P[:3, :3] + R3
                 nis = float(nu @ np.linalg.solve(S, nu))
                 self.last_nis = nis
                 if nis > self._gate:
                     status = TrackStatus.REJECTED_OUTLIER
                     self._rejections += 1
                     if self._reinit_after is not None and self._rejections >= self._reinit_after:
-                        self._initialise(z)  # the belief is what is wrong: start again from z
+                        self._initialise(z, R3)  # the belief is what is wrong: start again from z
                         self.last_nis = nis
                         status = TrackStatus.REINITIALISED
                 else:
-                    kf.update(z)
+                    kf.update(z, R=R3)
                     status = TrackStatus.UPDATED
                     self._rejections = 0
             elif z is not None:
-                kf.update(z)
+                kf.update(z, R=R3)
                 # filterpy keeps the innovation y and inv(S) of this update.
                 self.last_nis = float((kf.y.T @ kf.SI @ kf.y)[0, 0])
                 status = TrackStatus.UPDATED
             # Rounding makes F P F^T + Q drift from symmetry over thousands of steps.
             kf.P = 0.5 * (kf.P + kf.P.T)
+            if status is TrackStatus.UPDATED and self.last_nis is not None:
+                self._nis_window.append(self.last_nis)
 
         self.last_status = status
-        self._belief = Belief._trusted(kf.x[:, 0].copy(), np.array(kf.P))
+        self._belief = Belief._trusted(kf.x[:, 0].copy(), np.array(kf.P), self.calibration)
         return self._belief
 
 

@@ -69,6 +69,11 @@ FloatArray = NDArray[np.float64]
 #: Default safety parameters. ``alpha`` [1/s], ``eps`` (chance level), ``kappa`` (radius
 #: factor of the Wasserstein ball, eq. 10), margins [m].
 DEFAULTS: dict[str, float] = {"alpha": 10.0, "eps": 0.05, "kappa": 1.2}
+#: ``kappa`` of a DR method with ``kappa="auto"``: the mean error it allows beyond the
+#: calibrated covariance (the calibration itself covers a wrong covariance scale).
+AUTO_KAPPA = 0.2
+#: Methods that accept ``kappa="auto"`` (those with a risk level ``eps``).
+AUTO_KAPPA_METHODS = ("drcbf", "drcbf-tight", "drcbf-dir")
 #: What the obstacle constraints keep away (``SafetyFilter(geometry=...)``).
 GEOMETRIES = ("capsules", "link-points")
 #: Safety distance [m] of the softened rows of an infeasible cone method (the dr-radius margin).
@@ -542,7 +547,12 @@ class SafetyFilter:
             ``drcbf-tight`` (default).
         alpha: CBF gain [1/s] of the obstacle constraints (default 10).
         eps: chance level of the DR methods, in (0, 1) (default 0.05).
-        kappa: Wasserstein radius factor ``r = kappa sqrt(tr Sigma)`` (default 1.2).
+        kappa: Wasserstein radius factor ``r = kappa sqrt(tr Sigma)`` (default 1.2; for
+            ``drcbf-dir`` the radius in standard deviations, default 1.0), or ``"auto"`` for
+            the chance-constrained DR methods (``drcbf``, ``drcbf-tight``, ``drcbf-dir``):
+            each obstacle's covariance is scaled by its belief's ``calibration`` (the
+            tracker's recent normalised innovations) and ``kappa`` is :data:`AUTO_KAPPA`
+            (``docs/maths.md``, "Calibrated ambiguity").
         margin: extra distance [m] of the obstacle constraints (default: the method's own).
         influence_distance: obstacle pairs farther than this [m] (surface distance to the
             mean position) are left out (default 0.3).
@@ -592,7 +602,7 @@ class SafetyFilter:
         method: str = "drcbf-tight",
         alpha: float | None = None,
         eps: float | None = None,
-        kappa: float | None = None,
+        kappa: float | str | None = None,
         margin: float | None = None,
         influence_distance: float = 0.3,
         weights: ArrayLike | str | None = None,
@@ -625,8 +635,17 @@ class SafetyFilter:
         self.geometry = geometry
         self.robot = robot
         self.method = method
+        self.kappa_auto = isinstance(kappa, str)
+        if self.kappa_auto:
+            if kappa != "auto":
+                raise ParameterError(f"SafetyFilter: kappa must be a number >= 0 or 'auto'; got {kappa!r}")
+            if method not in AUTO_KAPPA_METHODS:
+                raise ParameterError(f"SafetyFilter: kappa='auto' needs a method with a risk level eps "
+                                     f"({', '.join(AUTO_KAPPA_METHODS)}); got {method!r}")
+            kappa = AUTO_KAPPA
         given = {"alpha": alpha, "eps": eps, "kappa": kappa, "margin": margin, "ambiguity": ambiguity, "tail": tail}
-        params: dict[str, Any] = {**DEFAULTS, **{k: v for k, v in given.items() if v is not None}}
+        # what is not given takes the barrier's own default (DEFAULTS lists the common ones)
+        params: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
         self.barrier: Barrier = self._make_barrier(method, params, dict(barrier_options or {}))
         self.alpha = float(self.barrier.alpha)
         owner = "SafetyFilter"
@@ -712,7 +731,8 @@ class SafetyFilter:
     @property
     def params(self) -> dict[str, Any]:
         """The parameters in force (barrier and filter)."""
-        return {"method": self.method, **self.barrier.params, "geometry": self.geometry,
+        return {"method": self.method, **self.barrier.params,
+                **({"kappa": "auto", "kappa_floor": AUTO_KAPPA} if self.kappa_auto else {}), "geometry": self.geometry,
                 "influence_distance": self.influence_distance,
                 "self_margin": self.self_margin, "limit_alpha": self.limit_alpha,
                 "relax_margin": self.relax_margin, "blend_steps": self.blend_steps}
@@ -790,6 +810,8 @@ class SafetyFilter:
             means = np.array([ob.mean for ob in obstacles])
             covs = np.array([ob.cov for ob in obstacles])
             radii = np.array([ob.radius for ob in obstacles])
+            if self.kappa_auto:
+                covs *= np.array([ob.belief.calibration for ob in obstacles])[:, None, None]
         else:
             means, covs, radii = np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros(0)
         # every pair, the self-collision rows and the box bounds in one compiled call (obstacles

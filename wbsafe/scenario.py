@@ -171,7 +171,7 @@ class FilterSpec:
     method: str = "drcbf-tight"
     alpha: float | None = None
     eps: float | None = None
-    kappa: float | None = None
+    kappa: float | str | None = None
     margin: float | None = None
     influence_distance: float | None = None
     solver: str | None = None
@@ -672,7 +672,8 @@ def _parse_filter(file: Path | str, data: Any) -> FilterSpec:
     if "eps" in tbl:
         kw["eps"] = _number(file, "filter.eps", tbl["eps"], low=0.0, high=1.0, low_open=True, high_open=True)
     if "kappa" in tbl:
-        kw["kappa"] = _number(file, "filter.kappa", tbl["kappa"], low=0.0)
+        kw["kappa"] = ("auto" if tbl["kappa"] == "auto"
+                       else _number(file, "filter.kappa", tbl["kappa"], low=0.0, unit="or 'auto'"))
     if "margin" in tbl:
         kw["margin"] = _number(file, "filter.margin", tbl["margin"], low=0.0, unit="m")
     if "influence_distance" in tbl:

@@ -13,6 +13,7 @@ from typing import Any
 from wbsafe.barriers.base import Barrier, Constraint, ConstraintBatch, PairGeometry
 from wbsafe.barriers.dr_radius import DrRadiusBarrier
 from wbsafe.barriers.drcbf import DrcbfBarrier
+from wbsafe.barriers.drcbf_dir import DrcbfDirBarrier
 from wbsafe.barriers.drcbf_tight import DrcbfTightBarrier
 from wbsafe.barriers.fixed_margin import FixedMarginBarrier
 from wbsafe.barriers.nominal import NominalBarrier
@@ -25,6 +26,7 @@ __all__ = [
     "ConstraintBatch",
     "DrRadiusBarrier",
     "DrcbfBarrier",
+    "DrcbfDirBarrier",
     "DrcbfTightBarrier",
     "FixedMarginBarrier",
     "NominalBarrier",
@@ -40,6 +42,7 @@ BARRIERS: dict[str, type[Barrier]] = {
         DrRadiusBarrier,
         DrcbfBarrier,
         DrcbfTightBarrier,
+        DrcbfDirBarrier,
     )
 }
 

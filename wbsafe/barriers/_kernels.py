@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from wbsafe.ambiguity import surrogate_kernel
+from wbsafe.ambiguity import _sym3_eig_extremes, surrogate_kernel
 
 FloatArray = NDArray[np.float64]
 
@@ -165,4 +165,96 @@ def tight_rows(
             d[i] = d_nom - T[o]
         else:
             d[i] = d_nom - C_v[o] * dist - T[o]
+    return A, b, c, d, any_cone
+
+
+@njit(cache=True)
+def _factor6(S: FloatArray, L: FloatArray) -> None:
+    """``L`` (6, 6) with ``L L^T = S``: Cholesky, or ``V sqrt(max(w, 0))`` from the
+    eigenvectors when a pivot is not positive (a singular belief)."""
+    scale = 0.0
+    for i in range(6):
+        scale = max(scale, abs(S[i, i]))
+    L[:, :] = 0.0
+    if scale == 0.0:
+        return
+    ok = True
+    for j in range(6):
+        s = S[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if s <= 1e-13 * scale:
+            ok = False
+            break
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, 6):
+            t = S[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / L[j, j]
+    if not ok:
+        w, V = np.linalg.eigh(0.5 * (S + S.T))
+        for i in range(6):
+            for k in range(6):
+                L[i, k] = V[i, k] * np.sqrt(max(w[k], 0.0))
+
+
+@njit(cache=True)
+def dir_rows(
+    p: FloatArray, J: FloatArray, obstacle: NDArray[np.intp], d_s: FloatArray, means: FloatArray,
+    covs: FloatArray, kappa: float, alpha: float, margin: float, tau_eps: float, m1: float, m2: float, eps: float,
+    markov: bool,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool]:
+    """Every row of the directional DR-CBF (``drcbf_dir`` module docstring) in one pass:
+    per obstacle the factor ``L`` of ``Sigma`` and the tail term ``T``; per pair the nominal
+    row with ``d = d_s + margin``, ``A = K L^T [J; 0]``, ``b = K L^T [alpha delta - mu_v;
+    delta]``, ``d = d_nom - T``. Returns ``(A, b, c, d, any_cone)``; ``any_cone`` is False
+    when every pair's obstacle has a zero covariance."""
+    M = means.shape[0]
+    P = p.shape[0]
+    nv = J.shape[2]
+    K = 2.0 * (tau_eps + kappa * np.sqrt(1.0 + tau_eps * tau_eps))
+    Ls = np.zeros((M, 6, 6))
+    T = np.empty(M)
+    nonzero = np.zeros(M, dtype=np.bool_)
+    for o in range(M):
+        _factor6(covs[o], Ls[o])
+        for i in range(6):
+            nonzero[o] = nonzero[o] or Ls[o, i, i] != 0.0 or covs[o, i, i] != 0.0
+        _lo, lam_v = _sym3_eig_extremes(covs[o, 3:, 3:])
+        lam_v = max(lam_v, 0.0)
+        if markov:
+            tr_v = covs[o, 3, 3] + covs[o, 4, 4] + covs[o, 5, 5]
+            T[o] = (kappa * kappa * lam_v + (1.0 + kappa) ** 2 * tr_v) / (alpha * eps)
+        else:
+            T[o] = lam_v * (kappa * kappa + 2.0 * kappa * (1.0 + kappa) * m1 + (1.0 + kappa) ** 2 * m2) / alpha
+    A = np.zeros((P, 6, nv))
+    b = np.zeros((P, 6))
+    c = np.empty((P, nv))
+    d = np.empty(P)
+    f = np.empty(6)
+    any_cone = False
+    for i in range(P):
+        o = obstacle[i]
+        core, _dist = _nominal_row(p, J, means, i, o, alpha, c)
+        ds = d_s[i] + margin
+        d[i] = core - alpha * ds * ds - T[o]
+        if not nonzero[o]:
+            continue
+        any_cone = True
+        for k in range(3):
+            dk = p[i, k] - means[o, k]
+            f[k] = alpha * dk - means[o, 3 + k]
+            f[3 + k] = dk
+        L = Ls[o]
+        for r in range(6):  # row r of K L^T: column r of L
+            acc = 0.0
+            for k in range(6):
+                acc += L[k, r] * f[k]
+            b[i, r] = K * acc
+            for j in range(nv):
+                acc = 0.0
+                for k in range(3):
+                    acc += L[k, r] * J[i, k, j]
+                A[i, r, j] = K * acc
     return A, b, c, d, any_cone
