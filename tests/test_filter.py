@@ -661,8 +661,8 @@ def test_bad_inputs_raise_clear_errors(ur3: Robot) -> None:
         filt.solve(q, np.zeros(6), [ob, "ball"])  # type: ignore[list-item]
     with pytest.raises(
         ParameterError,
-        match=r"unknown method 'cbf'; expected one of \['dr-radius', 'drcbf', 'drcbf-dir', 'drcbf-tight', 'fixed-margin', "
-        r"'nominal'\]",
+        match=r"unknown method 'cbf'; expected one of \['dr-radius', 'drcbf', 'drcbf-dir', 'drcbf-tight', "
+        r"'fixed-margin', 'nominal'\]",
     ):
         SafetyFilter(ur3, "cbf")
     with pytest.raises(CovarianceError, match="positive semi-definite; smallest eigenvalue is -1"):
