@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
-from wbsafe.ambiguity import gaussian_w2, surrogate_set
+from wbsafe.ambiguity import gaussian_w2, surrogate_set, tau
 
-__all__ = ["draw_in_ball", "empirical_cvar", "psd_sqrt", "set_members", "unit"]
+__all__ = ["dir_members", "draw_in_ball", "empirical_cvar", "psd_sqrt", "set_members", "unit"]
 
 
 def unit(x: np.ndarray) -> np.ndarray:
@@ -74,6 +74,9 @@ def set_members(
 ) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """Gaussians (label, mean shift (6,), cov (6, 6)) inside the ambiguity set of ``mode``.
 
+    ``mode="dir"`` is drcbf-dir's set, the W2 ball of radius ``kappa`` in the belief's
+    whitened coordinates (:func:`dir_members`).
+
     ``c`` holds one pair and a command: ``p`` (3,), ``J`` (3, nv), ``mean`` (6,), ``cov``
     (6, 6), ``u`` (nv,).
 
@@ -83,6 +86,8 @@ def set_members(
     maximises the quadratic term -2 e^T w - alpha ||e||^2; "w2" is a random member on
     the boundary of the W2 ball itself.
     """
+    if mode == "dir":
+        return dir_members(c, kappa, alpha, rng)
     s = surrogate_set(c["cov"], kappa, mode)  # type: ignore[arg-type]
     delta = c["p"] - c["mean"][:3]
     mu_v = c["mean"][3:]
@@ -119,6 +124,35 @@ def set_members(
         out.append(("w2", np.r_[mx, mv] - mu, np.block([[Sx, C], [C.T, Sv]])))
     for label, dm, Sp in out:
         assert s.contains(dm, Sp, rtol=1e-7), (label, mode)
+    return out
+
+
+def dir_members(
+    c: dict[str, Any], kappa: float, alpha: float, rng: np.random.Generator, eps: float = 0.05
+) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Members of drcbf-dir's set: ``N(mu + L m', L S' L^T)`` with ``W2(N(m', S'), N(0, I)) <=
+    kappa`` (``L L^T = Sigma``). "gelbrich": the worst case of the linear part, mean shift
+    ``rho1 a'`` and ``S'^1/2 = I + rho2 a' a'^T`` along ``a' = L^T z / ||L^T z||``
+    (``rho1^2 + rho2^2 = kappa^2``, split as the worst case ``rho1 : rho2 = 1 : tau``);
+    "velocity": the whole radius on a velocity error ``w`` with ``e = -w / alpha``, which
+    drives the quadratic term;
+    "w2": a random member on the whitened W2 sphere."""
+    tau_ = tau(eps)
+    cov = c["cov"]
+    L = np.linalg.cholesky(cov)
+    delta = c["p"] - c["mean"][:3]
+    z = np.r_[c["J"] @ c["u"] - c["mean"][3:] + alpha * delta, delta]
+    a = unit(L.T @ z)
+    rho1, rho2 = kappa / math.sqrt(1 + tau_**2), kappa * tau_ / math.sqrt(1 + tau_**2)
+    root = np.eye(6) + rho2 * np.outer(a, a)
+    out = [("gelbrich", L @ (rho1 * a), L @ root @ root @ L.T)]
+    v = unit(np.linalg.solve(L, np.r_[-delta / alpha, delta]))
+    out.append(("velocity", L @ (kappa * v), cov.copy()))
+    mp, Sp = draw_in_ball(rng, np.zeros(6), np.eye(6), kappa)
+    out.append(("w2", L @ mp, L @ Sp @ L.T))
+    for label, dm, Sm in out:  # inside the set, in whitened coordinates
+        Li = np.linalg.inv(L)
+        assert gaussian_w2(np.zeros(6), np.eye(6), Li @ dm, Li @ Sm @ Li.T) <= kappa * (1 + 1e-7), label
     return out
 
 

@@ -43,6 +43,8 @@ ALL_VARIANTS: list[tuple[str, dict[str, Any]]] = [
     ("dr-radius", {}),
     ("drcbf", {}),
     *[("drcbf-tight", v) for v in TIGHT_VARIANTS],
+    ("drcbf-dir", {}),
+    ("drcbf-dir", {"tail": "markov"}),
 ]
 VARIANT_IDS = [f"{n}-{'-'.join(v.values())}" if v else n for n, v in ALL_VARIANTS]
 
@@ -118,6 +120,17 @@ def ref_bound(name: str, prm: dict[str, Any], c: dict[str, Any], u: np.ndarray) 
         lam = (math.sqrt(max(np.linalg.eigvalsh(block)[-1], 0.0)) + r) ** 2
         return r, lam
 
+    if name == "drcbf-dir":  # docs/maths.md, "The directional bound"
+        k = prm.get("kappa", 1.0)
+        z = [a[i] - mu_v[i] + alpha * delta[i] for i in range(3)] + delta
+        spread = math.sqrt(max(sum(z[i] * cov[i, j] * z[j] for i in range(6) for j in range(6)), 0.0))
+        lam_v = max(float(np.linalg.eigvalsh(cov[3:, 3:])[-1]), 0.0)
+        if prm.get("tail", "chi") == "markov":
+            T = (k * k * lam_v + (1 + k) ** 2 * sum(cov[3 + i, 3 + i] for i in range(3))) / (alpha * eps)
+        else:
+            m1, m2 = chi3_tail_by_quadrature(eps)
+            T = lam_v * (k * k + 2 * k * (1 + k) * m1 + (1 + k) ** 2 * m2) / alpha
+        return g_nom + 2 * (tau + k * math.sqrt(1 + tau * tau)) * spread + T
     if name == "drcbf":
         r, lam = ball(cov)
         coef = 2 * r + 2 * tau * math.sqrt(lam)
@@ -379,7 +392,7 @@ def test_constraint_matches_independent_formula(name: str, prm: dict[str, Any]) 
         {"alpha": 3.0, "margin": 0.02},
         {"alpha": 25.0},
     ]
-    if name in ("drcbf", "drcbf-tight"):
+    if name in ("drcbf", "drcbf-tight", "drcbf-dir"):
         extra += [{"eps": 0.2, "kappa": 0.4}, {"eps": 0.01, "kappa": 2.0, "margin": 0.1}]
     if name == "dr-radius":
         extra += [{"kappa": 0.3}]
@@ -587,8 +600,8 @@ def test_drcbf_does_not_reduce_to_nominal() -> None:
 
 @pytest.mark.parametrize(
     ("name", "prm"),
-    [v for v in ALL_VARIANTS if v[0] != "drcbf"],
-    ids=[i for v, i in zip(ALL_VARIANTS, VARIANT_IDS, strict=True) if v[0] != "drcbf"],
+    [v for v in ALL_VARIANTS if v[0] not in ("drcbf", "drcbf-dir")],
+    ids=[i for v, i in zip(ALL_VARIANTS, VARIANT_IDS, strict=True) if v[0] not in ("drcbf", "drcbf-dir")],
 )
 def test_effective_radius_is_where_rest_becomes_feasible(name: str, prm: dict[str, Any]) -> None:
     rng = np.random.default_rng(31)
@@ -641,3 +654,118 @@ def test_tight_mixed_zero_and_nonzero_covariance_rows() -> None:
     nom = NominalBarrier().constraints(geom, bel)
     assert batch.d[0] == nom.d[0]
     np.testing.assert_array_equal(batch.c[0], nom.c[0])
+
+
+# ---------------------------------------------------------------- the directional bound
+
+
+def anisotropic_cov(rng: np.random.Generator) -> np.ndarray:
+    """A camera-like belief: position std 3-10 mm laterally and 4-8x that along a random
+    depth axis, velocity std 0.02-0.1 m/s, position-velocity correlation 0.5 along each axis."""
+    R, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    lat = rng.uniform(0.003, 0.01)
+    s_pos = np.array([lat, lat, lat * rng.uniform(4, 8)])
+    s_vel = rng.uniform(0.02, 0.1) * s_pos / lat / 4
+    Cp, Cv = R @ np.diag(s_pos**2) @ R.T, R @ np.diag(s_vel**2) @ R.T
+    Cx = 0.5 * R @ np.diag(s_pos * s_vel) @ R.T
+    return np.block([[Cp, Cx], [Cx.T, Cv]])
+
+
+def test_dir_bound_dominates_empirical_cvar_and_the_mutant_is_caught() -> None:
+    """200 random pairs (half with camera-like anisotropic beliefs) x 3 members of
+    drcbf-dir's set (the Gelbrich worst case of the linear part, the whole radius on the
+    velocity error, a random member of the whitened W2 sphere), 16 000 samples each:
+    bound >= empirical CVaR - 4 se. Teeth: some member uses >= 70 % of the bound's
+    robustness; a mutant without the directional term ``K ||L^T z||`` is exceeded in most
+    cases; the nominal CBF is unsafe in distribution for almost every member."""
+    from dro_sampling import dir_members
+
+    rng = np.random.default_rng(20260101)
+    used, mutant_fails, nominal_unsafe, n = [], 0, 0, 0
+    for i in range(200):
+        c = random_case(rng)
+        if i % 2:
+            c["cov"] = anisotropic_cov(rng)
+        alpha, eps, kappa = (10.0, 0.05, 1.0) if i < 50 else (rng.uniform(1, 20), rng.uniform(0.02, 0.2),
+                                                               rng.uniform(0.1, 2.0))
+        b = make_barrier("drcbf-dir", alpha=alpha, eps=eps, kappa=kappa)
+        geom, bel = case_geom(c)
+        bound = float(b.cvar_bound(c["u"], geom, bel)[0])  # type: ignore[attr-defined]
+        g_nom = float(NominalBarrier(alpha=alpha).G_nom(c["u"], geom, bel)[0])
+        T = float(b._tail_terms(np.asarray(bel[0].cov)[None])[0])  # type: ignore[attr-defined]
+        gauss = rng.normal(size=(MC_SAMPLES, 6))
+        worst = -math.inf
+        for label, dm, Sp in dir_members(c, kappa, alpha, rng, eps=eps):
+            X = c["mean"] + dm + np.einsum("nj,ij->ni", gauss, psd_sqrt(Sp))
+            cvar, se = empirical_cvar(ref_G(c, alpha, c["d_s"], X[:, :3], X[:, 3:]), eps)
+            assert bound >= cvar - MC_SIGMAS * se - 1e-12, (i, label, bound, cvar, se)
+            used.append((cvar - g_nom) / (bound - g_nom))
+            nominal_unsafe += cvar > g_nom + MC_SIGMAS * se
+            worst = max(worst, cvar - MC_SIGMAS * se)
+            n += 1
+        mutant_fails += worst > g_nom + T  # the bound without its directional term
+    assert n == 600
+    assert max(used) >= 0.7
+    assert mutant_fails >= 150, mutant_fails
+    assert nominal_unsafe >= 0.9 * n
+
+
+def test_dir_reduces_to_nominal_and_uses_the_direction() -> None:
+    rng = np.random.default_rng(23)
+    b, nominal = make_barrier("drcbf-dir"), NominalBarrier()
+    cases = _far_and_near_cases(rng, 30)
+    geom = PairGeometry(np.array([c["p"] for c in cases]), np.array([c["J"] for c in cases]),
+                        np.array([c["d_s"] for c in cases]), np.arange(len(cases)))
+    zero = [Belief(c["mean"], np.zeros((6, 6))) for c in cases]
+    bd, bn = b.constraints(geom, zero), nominal.constraints(geom, zero)
+    assert bd.m == 0
+    np.testing.assert_array_equal(bd.c, bn.c)
+    np.testing.assert_array_equal(bd.d, bn.d)
+    u = rng.normal(size=NV)
+    gaps = []
+    scales = [1e-4, 1e-8, 1e-12, 1e-16, 1e-20, 1e-24, 1e-28]
+    for scale in scales:
+        bel = [Belief(c["mean"], scale * c["cov"] / np.max(c["cov"])) for c in cases]
+        gaps.append(float(np.max(np.abs(b.constraints(geom, bel).residual(u) - nominal.constraints(geom, bel)
+                                        .residual(u)))))
+    gaps_arr = np.array(gaps)  # closes like sqrt(scale), until rounding of the ~1e4 residuals
+    assert np.all(np.diff(gaps_arr[:-1]) < 0) and np.all(gaps_arr / np.sqrt(scales) < 1e4) and gaps_arr[-1] < 1e-9
+    # the same spread along the constraint's direction costs the same; across it, nothing
+    c = random_case(rng)
+    c["mean"][3:] = 0.0
+    delta = c["p"] - c["mean"][:3]
+    n_hat = unit(delta)
+    across = unit(np.cross(n_hat, rng.normal(size=3)))
+    u0 = np.zeros(NV)
+    costs = {}
+    for label, axis in (("along", n_hat), ("across", across)):
+        cov = np.zeros((6, 6))
+        cov[:3, :3] = 1e-4 * np.outer(axis, axis)  # a belief spread on one axis only
+        geom1, _ = case_geom(c)
+        costs[label] = float(b.cvar_bound(u0, geom1, [Belief(c["mean"], cov)])[0]  # type: ignore[attr-defined]
+                             - nominal.G_nom(u0, geom1, [Belief(c["mean"], cov)])[0])
+    assert costs["across"] == pytest.approx(0.0, abs=1e-12) and costs["along"] > 1e-3
+    tight = DrcbfTightBarrier()
+    cov = np.zeros((6, 6))
+    cov[:3, :3] = 1e-4 * np.outer(across, across)
+    geom1, _ = case_geom(c)
+    assert float(tight.cvar_bound(u0, geom1, [Belief(c["mean"], cov)])[0]
+                 - nominal.G_nom(u0, geom1, [Belief(c["mean"], cov)])[0]) > 1e-3  # isotropic: it pays anyway
+
+
+def test_dir_effective_radius_is_where_rest_becomes_feasible_in_the_worst_direction() -> None:
+    rng = np.random.default_rng(32)
+    b = make_barrier("drcbf-dir")
+    for _ in range(20):
+        d_s, cov, centre = rng.uniform(0.05, 0.2), random_belief_cov(rng), rng.normal(size=3)
+        bel = Belief(np.r_[centre, 0, 0, 0], cov)
+        R = b.effective_radius(d_s, bel)
+        M = 100.0 * cov[:3, :3] + 10.0 * (cov[:3, 3:] + cov[3:, :3]) + cov[3:, 3:]
+        worst = np.linalg.eigh(0.5 * (M + M.T))[1][:, -1]
+        for factor, feasible in ((1 - 1e-6, False), (1 + 1e-6, True)):
+            geom = PairGeometry.single(centre + factor * R * worst, rng.normal(size=(3, NV)), d_s)
+            assert (b.constraints(geom, [bel]).residual(np.zeros(NV))[0] <= 0) == feasible
+        # any other direction is feasible at R
+        geom = PairGeometry.single(centre + R * unit(rng.normal(size=3)), rng.normal(size=(3, NV)), d_s)
+        assert b.constraints(geom, [bel]).residual(np.zeros(NV))[0] <= 1e-12
+    assert b.effective_radius(0.1, Belief(np.zeros(6), np.zeros((6, 6)))) == pytest.approx(0.1, rel=1e-12)

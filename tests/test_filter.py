@@ -45,7 +45,7 @@ from wbsafe.robot import Robot
 from wbsafe.solvers import make_solver
 from wbsafe.solvers.clarabel_ import ClarabelBackend
 
-METHODS = ["nominal", "fixed-margin", "dr-radius", "drcbf", "drcbf-tight"]
+METHODS = ["nominal", "fixed-margin", "dr-radius", "drcbf", "drcbf-tight", "drcbf-dir"]
 LINEAR_METHODS = METHODS[:3]
 CONE_METHODS = METHODS[3:]
 ROBOTS = ["panda", "ur3"]
@@ -119,10 +119,17 @@ def reference_residual(
         coef = 2.0 * r + 2.0 * tau * math.sqrt(lam)
         const = alpha * d * d + ((np.linalg.norm(mu_v) + r) ** 2 + 3.0 * lam) / (alpha * eps)
         return float(-2.0 * a @ delta + coef * np.linalg.norm(a) + const)
+    m1, m2 = chi3_tail_moments_closed_form(eps)
+    if method == "drcbf-dir":  # docs/maths.md, "The directional bound"
+        assert prm["tail"] == "chi", prm
+        z = np.r_[a - mu_v + alpha * delta, delta]
+        K = 2.0 * (tau + kappa * math.sqrt(1.0 + tau**2))
+        lam_v = max(float(np.linalg.eigvalsh(cov[3:, 3:])[-1]), 0.0)
+        T = lam_v * (kappa**2 + 2.0 * kappa * (1.0 + kappa) * m1 + (1.0 + kappa) ** 2 * m2) / alpha
+        return float(g_nom + K * math.sqrt(max(float(z @ cov @ z), 0.0)) + T)
     assert (prm["ambiguity"], prm["tail"]) == ("per-block", "chi"), prm
     r_xi, lam_xi = ball(cov[:3, :3], kappa)  # section 4b.1: a ball per block
     r_v, lam_v = ball(cov[3:, 3:], kappa)
-    m1, m2 = chi3_tail_moments_closed_form(eps)
     z_xi = a - mu_v + alpha * delta
     rob = (2.0 * r_xi + 2.0 * tau * math.sqrt(lam_xi)) * np.linalg.norm(z_xi)
     rob += (2.0 * r_v + 2.0 * tau * math.sqrt(lam_v)) * np.linalg.norm(delta)
@@ -155,6 +162,7 @@ class Profile:
 PROFILES: dict[str, Profile] = {
     **{m: Profile({"panda": 2, "ur3": 2}, (0.0, 0.06)) for m in LINEAR_METHODS},
     "drcbf-tight": Profile({"panda": 4, "ur3": 3}, (0.0, 0.1), proximal_clear=0.1),
+    "drcbf-dir": Profile({"panda": 4, "ur3": 3}, (0.0, 0.1), proximal_clear=0.1),
     # Theorem 1 needs ||delta|| > c / 2 for every pair in range, and no pair of a link that
     # cannot move away (u = 0 is never feasible): obstacles at the hand, a wider influence
     # distance so that pairs beyond c / 2 are in range, proximal links out of range.
@@ -399,7 +407,7 @@ def _pair_cvars(
 
 #: Per method: set of the guarantee, scenes per robot, and how many solved scenes the
 #: nominal filter's output must fail in (seeded; observed: drcbf 4 of 18, drcbf-tight 16 of 24).
-GUARANTEE_CASES = {"drcbf": ("joint", 16, 2), "drcbf-tight": ("per-block", 12, 8)}
+GUARANTEE_CASES = {"drcbf": ("joint", 16, 2), "drcbf-tight": ("per-block", 12, 8), "drcbf-dir": ("dir", 12, 4)}
 
 
 @pytest.mark.parametrize("method", CONE_METHODS)

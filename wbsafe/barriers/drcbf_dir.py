@@ -167,13 +167,19 @@ class DrcbfDirBarrier(Barrier):
         return g_nom + self.cone_factor * spread + self._tail_terms(st.covs)[geom.obstacle]
 
     def effective_radius(self, d_s: float, belief: Belief) -> float:
-        """Distance ``D = ||p - mu_xi||`` [m] at which ``u = 0`` becomes feasible at rest, for
-        the obstacle's direction of largest spread (an upper bound over directions)."""
+        """Distance ``D = ||p - mu_xi||`` [m] at which ``u = 0`` becomes feasible at rest
+        (``mu_v = 0``), for the worst direction ``n`` of ``delta = D n``.
+
+        At rest ``z = D [alpha n; n]``, so ``z^T Sigma z = D^2 n^T M n`` with
+        ``M = alpha^2 Sigma_xixi + alpha (Sigma_xiv + Sigma_vxi) + Sigma_vv``; with
+        ``B = K sqrt(lambda_max(M))`` the bound ``-alpha (D^2 - d^2) + B D + T`` has the
+        positive root ``D = (B + sqrt(B^2 + 4 alpha (alpha d^2 + T))) / (2 alpha)``.
+        """
         cov = np.asarray(belief.cov)
-        T = float(self._tail_terms(cov[None])[0])
-        lam = max(float(np.linalg.eigvalsh(cov)[-1]), 0.0)
-        # -alpha (D^2 - d^2) + K sqrt(lam) sqrt(1 + alpha^2) D + T = 0 bounds z^T Sigma z
-        B = self.cone_factor * math.sqrt(lam) * math.sqrt(1.0 + self.alpha**2)
-        dd = d_s + self.margin
         al = self.alpha
+        M = al * al * cov[:3, :3] + al * (cov[:3, 3:] + cov[3:, :3]) + cov[3:, 3:]
+        lam = max(float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]), 0.0)
+        T = float(self._tail_terms(cov[None])[0])
+        B = self.cone_factor * math.sqrt(lam)
+        dd = d_s + self.margin
         return (B + math.sqrt(B * B + 4 * al * (al * dd * dd + T))) / (2 * al)
