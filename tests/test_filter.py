@@ -1138,3 +1138,34 @@ def test_link_points_errors(ur3: Robot) -> None:
         ur3.with_link_points(["wrist_1_link", "wrist_1_link"])
     with pytest.raises(ParameterError, match="at must be 'origin' or 'com'"):
         ur3.with_link_points(["wrist_1_link"], at="tip")
+
+
+def anisotropic_scene_changes(arms: dict[str, Robot], n: int = 200, seed: int = 900) -> np.ndarray:
+    """``||u - u_nom||`` of drcbf-dir over drcbf-tight (both at their defaults) on ``n`` random
+    scenes where both solve and drcbf-tight changes the command, every belief camera-like
+    (depth std 4-8x the lateral std along a random axis)."""
+    from test_barriers import anisotropic_cov
+
+    rng = np.random.default_rng(seed)
+    ratios: list[float] = []
+    filters = {name: (make_filter(arms[name], "drcbf-dir"), make_filter(arms[name], "drcbf-tight")) for name in ROBOTS}
+    while len(ratios) < n:
+        name = ROBOTS[len(ratios) % 2]
+        sc = random_scene(arms[name], rng, "drcbf-tight")
+        obstacles = [Obstacle(ob.mean, anisotropic_cov(rng), ob.radius) for ob in sc.obstacles]
+        fd, ft = filters[name]
+        rt = ft.solve(sc.q, sc.u_nom, obstacles)
+        if rt.status != FilterStatus.SOLVED or rt.solver == "passthrough":
+            continue
+        rd = fd.solve(sc.q, sc.u_nom, obstacles)
+        if rd.status != FilterStatus.SOLVED:
+            continue
+        ratios.append(float(np.linalg.norm(rd.u - sc.u_nom) / np.linalg.norm(rt.u - sc.u_nom)))
+    return np.array(ratios)
+
+
+def test_directional_bound_changes_the_command_less_on_anisotropic_beliefs(arms: dict[str, Robot]) -> None:
+    ratios = anisotropic_scene_changes(arms)
+    assert ratios.size == 200
+    assert float(np.median(ratios)) < 0.8, float(np.median(ratios))
+    assert float(np.mean(ratios < 1.0)) > 0.8
