@@ -158,3 +158,37 @@ def test_paired_outcomes_match_by_seed_and_count_discordant_collisions(tmp_path,
     assert main(["compare", f"{folder}:A", f"{folder}:B"]) == 0
     assert "| 0.1 | 4 | 1 / 2 / 1 | 2 / 2 / 0 | 1 | 1 | 1 | 2.000 |" in capsys.readouterr().out
     assert main(["compare", f"{folder}:A:kappa=2", f"{folder}:B"]) == 2  # no such cell: a clean error
+
+
+def test_tune_picks_the_least_cautious_collision_free_value_and_judges_on_held_out_seeds(tmp_path):
+    """A fake trial whose collision odds fall with the knob: the chosen value is the first
+    with no training collision; held-out seeds differ from the training seeds; the oracle and
+    the unfiltered controller are in the table; methods with fixed parameters are not tuned."""
+    from wbsafe.experiments.tune import DEFAULT_GRIDS, tune
+
+    def fake(task):
+        params = dict(task.params)
+        rng = np.random.default_rng(task.seed)
+        margin = params.get("margin", 0.05)
+        p_coll = 0.5 if task.method == "none" else max(0.0, 0.4 - 10 * margin)  # margin >= 0.04: safe
+        out = "collision" if rng.uniform() < p_coll else "success"
+        return {"key": task.key, "trial": task.index, "method": task.method, "sigma": task.sigma,
+                "seed": task.seed, "cell_params": json.dumps(params, sort_keys=True), "outcome": out,
+                "time_to_goal": 1.0 + 10 * margin, "n_steps": 10, "min_distance": 0.1, "wall_time": 0.0}
+
+    choices, table = tune("paper-ur3-released", ["fixed-margin", "drcbf-dir:kappa=auto"], 0.05, tmp_path,
+                          train_trials=60, test_trials=30, max_collision=0.1, chunk=20, progress=False, fn=fake)
+    fm = choices[0]
+    assert fm.passed and fm.params == {"margin": 0.04}
+    tried = [t[0] for t in fm.tried]
+    assert tried == list(DEFAULT_GRIDS["fixed-margin"][1][: tried.index(0.04) + 1])
+    assert all(t[2] >= 1 for t in fm.tried[:-1]) and fm.tried[-1][2] == 0
+    assert choices[1].params == {"kappa": "auto"} and choices[1].tried == []
+    assert [r["label"] for r in table] == ["fixed-margin", "drcbf-dir:kappa=auto", "none (unfiltered)", "oracle"]
+    train = {r["seed"] for r in read_rows(tmp_path / "train")}
+    test = {r["seed"] for r in read_rows(tmp_path / "test")}
+    assert train and test and not train & test
+    oracle = {r["seed"] for r in read_rows(tmp_path / "test-oracle")}
+    assert oracle == {r["seed"] for r in read_rows(tmp_path / "test") if r["method"] == "fixed-margin"}  # paired
+    assert table[-1]["n"] == 30 and table[0]["time_vs_oracle"] == pytest.approx(1.4 / 1.1)
+    assert (tmp_path / "tune.md").exists() and (tmp_path / "tradeoff.png").exists()

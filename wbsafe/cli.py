@@ -1,4 +1,5 @@
-"""The ``wbsafe`` command line: ``robots``, ``inspect``, ``bench``, ``run``, ``sweep``, ``clearance``."""
+"""The ``wbsafe`` command line: ``robots``, ``inspect``, ``bench``, ``run``, ``sweep``, ``compare``,
+``clearance``, ``tune``."""
 
 from __future__ import annotations
 
@@ -77,6 +78,7 @@ _COMMAND_MODULES = [
     "wbsafe.experiments.run_cli",
     "wbsafe.experiments.sweep_cli",
     "wbsafe.experiments.clearance",
+    "wbsafe.experiments.tune",
 ]
 
 

@@ -35,7 +35,11 @@ The layout (defaults in brackets)::
 
     [sensor]   rate [50 Hz], noise_std [0.05 m], dropout_prob [0], outlier_prob [0],
                outlier_magnitude [5 sigmas], latency [0 periods], freeze_after [never],
-               freeze_duration [for ever], oracle [false]
+               freeze_duration [for ever], oracle [false],
+               model ["position" | "camera"]; a camera: camera_position, camera_target [m],
+               fov [70, 55 deg], depth_ratio [4], ref_range [1 m], min_range [0.2 m],
+               max_range [5 m], spread [0], burst_prob [0], burst_duration [0.5 s],
+               burst_factor [3], occlusion [true] (see wbsafe.sim.sensors.CameraSensor)
     [filter]   method ["drcbf-tight"; "none": unfiltered], alpha, eps, kappa, margin,
                influence_distance, solver, ambiguity, tail,
                geometry ["capsules" | "link-points"], points [link names], point_at ["origin" | "com"]
@@ -146,7 +150,9 @@ class ObstacleSpec:
 
 @dataclass(frozen=True)
 class SensorSpec:
-    """The sensor (see :class:`wbsafe.sim.sensors.PositionSensor`); ``oracle``: true state."""
+    """The sensor: ``model = "position"`` (:class:`wbsafe.sim.sensors.PositionSensor`,
+    isotropic noise ``noise_std``) or ``"camera"`` (:class:`wbsafe.sim.sensors.CameraSensor`,
+    ``noise_std`` the lateral std at ``ref_range``, and the camera keys); ``oracle``: true state."""
 
     rate: float = 50.0
     noise_std: float = 0.05
@@ -157,6 +163,41 @@ class SensorSpec:
     freeze_after: float | None = None
     freeze_duration: float = math.inf
     oracle: bool = False
+    model: str = "position"
+    camera_position: tuple[float, float, float] | None = None
+    camera_target: tuple[float, float, float] | None = None
+    fov: tuple[float, float] = (70.0, 55.0)
+    depth_ratio: float = 4.0
+    ref_range: float = 1.0
+    min_range: float = 0.2
+    max_range: float = 5.0
+    spread: float = 0.0
+    burst_prob: float = 0.0
+    burst_duration: float = 0.5
+    burst_factor: float = 3.0
+    occlusion: bool = True
+
+    def make_sensor(self, n: int, control_dt: float, noise_std: float | None = None) -> Any:
+        """The sensor of ``n`` obstacles at control period ``control_dt`` [s] (``noise_std``
+        overrides the spec's, e.g. a sweep's sigma)."""
+        from wbsafe.sim.sensors import CameraSensor, PositionSensor
+
+        sigma = self.noise_std if noise_std is None else noise_std
+        common: dict[str, Any] = {
+            "dropout_prob": self.dropout_prob, "outlier_prob": self.outlier_prob,
+            "outlier_magnitude": self.outlier_magnitude, "latency": self.latency,
+            "freeze_after": self.freeze_after, "freeze_duration": self.freeze_duration,
+        }
+        if self.model == "camera":
+            assert self.camera_position is not None and self.camera_target is not None  # checked when parsed
+            return CameraSensor(
+                n, control_dt, self.rate, sigma, position=self.camera_position, target=self.camera_target,
+                fov=self.fov, depth_ratio=self.depth_ratio, ref_range=self.ref_range, min_range=self.min_range,
+                max_range=self.max_range, spread=self.spread, burst_prob=self.burst_prob,
+                burst_duration=self.burst_duration, burst_factor=self.burst_factor, occlusion=self.occlusion,
+                **common,
+            )
+        return PositionSensor(n, control_dt, self.rate, sigma, **common)
 
     @property
     def is_oracle(self) -> bool:
@@ -653,10 +694,36 @@ def _parse_sensor(file: Path | str, data: Any, control_rate: float) -> SensorSpe
         kw["freeze_duration"] = _number(
             file, "sensor.freeze_duration", tbl["freeze_duration"], low=0.0, unit="s", allow_inf=True
         )
-    if "oracle" in tbl:
-        if not isinstance(tbl["oracle"], bool):
-            raise _err(file, "sensor.oracle", f"expected true or false, got {tbl['oracle']!r}")
-        kw["oracle"] = tbl["oracle"]
+    for k in ("oracle", "occlusion"):
+        if k in tbl:
+            if not isinstance(tbl[k], bool):
+                raise _err(file, f"sensor.{k}", f"expected true or false, got {tbl[k]!r}")
+            kw[k] = tbl[k]
+    if "model" in tbl:
+        kw["model"] = _string(file, "sensor.model", tbl["model"], ("position", "camera"))
+    for k in ("camera_position", "camera_target"):
+        if k in tbl:
+            kw[k] = _floats(file, f"sensor.{k}", tbl[k], 3)
+    if "fov" in tbl:
+        fov = _floats(file, "sensor.fov", tbl["fov"], 2)
+        if not all(0 < a < 180 for a in fov):
+            raise _err(file, "sensor.fov", f"expected two angles in (0, 180) [deg], got {list(fov)}")
+        kw["fov"] = fov
+    for k, unit in (("depth_ratio", ""), ("ref_range", "m"), ("burst_duration", "s"), ("burst_factor", ""),
+                    ("max_range", "m")):
+        if k in tbl:
+            kw[k] = _number(file, f"sensor.{k}", tbl[k], low=0.0, low_open=True, unit=unit)
+    for k, unit in (("min_range", "m"), ("spread", "")):
+        if k in tbl:
+            kw[k] = _number(file, f"sensor.{k}", tbl[k], low=0.0, unit=unit)
+    if "burst_prob" in tbl:
+        kw["burst_prob"] = _number(file, "sensor.burst_prob", tbl["burst_prob"], low=0.0, high=1.0)
+    if kw.get("model") == "camera":
+        for k in ("camera_position", "camera_target"):
+            if k not in kw:
+                raise _err(file, f"sensor.{k}", "missing: a camera needs camera_position and camera_target")
+        if np.allclose(kw["camera_position"], kw["camera_target"]):
+            raise _err(file, "sensor.camera_target", "expected a point other than camera_position")
     return SensorSpec(**kw)
 
 

@@ -49,7 +49,7 @@ from wbsafe.nominal import NominalController, make_nominal
 from wbsafe.robot import Robot
 from wbsafe.scenario import NOMINAL_NAMES, SIM_MODES, UNFILTERED, Scenario, load_scenario
 from wbsafe.sim.kinematic import Simulator, make_simulator
-from wbsafe.sim.sensors import PositionSensor
+from wbsafe.sim.sensors import CameraReading, CameraSensor, PositionSensor
 
 FloatArray = NDArray[np.float64]
 
@@ -501,23 +501,12 @@ def run_trial(
     motions = [o.make_motion() for o in sc.obstacles]
     for mo, rg in zip(motions, motion_rngs, strict=True):
         mo.reset(rg)
-    sensor = None
+    sensor: PositionSensor | None = None
     trackers: list[ObstacleTracker] = []
     if m and not oracle:
-        s = sensor_spec
-        sensor = PositionSensor(
-            m,
-            dt,
-            s.rate,
-            s.noise_std,
-            dropout_prob=s.dropout_prob,
-            outlier_prob=s.outlier_prob,
-            outlier_magnitude=s.outlier_magnitude,
-            latency=s.latency,
-            freeze_after=s.freeze_after,
-            freeze_duration=s.freeze_duration,
-        )
-        trackers = [ObstacleTracker(dt, s.noise_std, **sc.tracker.tracker_kwargs()) for _ in range(m)]
+        sensor = sensor_spec.make_sensor(m, dt)
+        trackers = [ObstacleTracker(dt, sensor_spec.noise_std, **sc.tracker.tracker_kwargs()) for _ in range(m)]
+    camera = isinstance(sensor, CameraSensor)
 
     truth = GroundTruthDistance(robot, exact_distance=exact_distance)
     n_max = sc.n_steps
@@ -537,7 +526,7 @@ def run_trial(
     meas = np.full((T_cap, m, 3), np.nan)
     statuses: list[str] = []
     track_labels: list[str] = []
-    sensor_counts = {"ticks": 0, "dropped": 0, "outliers": 0, "frozen_ticks": 0}
+    sensor_counts = {"ticks": 0, "dropped": 0, "outliers": 0, "frozen_ticks": 0, "out_of_view": 0, "occluded": 0}
     t_nom, t_dist, t_step = [], [], []
 
     if log is not None:
@@ -590,20 +579,25 @@ def run_trial(
                 track_labels += ["oracle"] * m
             elif m:
                 assert sensor is not None
-                rd = sensor.measure(k, P, sensor_rng)
+                rd = (sensor.measure(k, P, sensor_rng, (kin.a, kin.b, robot.capsule_radius))  # type: ignore[call-arg]
+                      if camera else sensor.measure(k, P, sensor_rng))
                 meas[k] = rd.y
                 if rd.tick:
                     sensor_counts["ticks"] += 1
                     sensor_counts["dropped"] += int(rd.dropped.sum())
                     sensor_counts["outliers"] += int(rd.outlier.sum())
                     sensor_counts["frozen_ticks"] += int(rd.frozen)
+                    if isinstance(rd, CameraReading):
+                        sensor_counts["out_of_view"] += int(rd.out_of_view.sum())
+                        sensor_counts["occluded"] += int(rd.occluded.sum())
                 for j, trk in enumerate(trackers):
                     y = rd.y[j]
                     has = bool(np.all(np.isfinite(y)))
                     if not trk.initialised and not has:
                         track_labels.append("unknown")
                         continue
-                    b = trk.update(y if has else None)
+                    R_j = rd.R[j] if isinstance(rd, CameraReading) and has else None
+                    b = trk.update(y if has else None, R_j)
                     track_labels.append(str(trk.last_status))
                     obstacles.append(Obstacle.from_belief(b, radii[j]))
                     idx.append(j)

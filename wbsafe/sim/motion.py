@@ -219,7 +219,9 @@ class ConstantVelocityMotion(_Analytic):
     ``x(t) = through + s d (t - t_cross)`` with ``d = direction / ||direction||`` and the
     speed ``s`` [m/s]: fixed, or drawn uniformly from ``[lo, hi]`` at every :meth:`reset`.
     Timing the crossing by its point and time (not its start) keeps the encounter with the
-    arm the same whatever speed is drawn.
+    arm the same whatever speed is drawn. ``through_spread`` [m] (a number or per axis)
+    moves the crossing point by ``U(-spread, spread)`` per axis at every reset (drawn after
+    the speed, and only when it is not zero, so scenarios without it keep their streams).
     """
 
     kind = "constant-velocity"
@@ -228,11 +230,15 @@ class ConstantVelocityMotion(_Analytic):
         "direction": Param("vec3", "1", nonzero=True),
         "speed": Param("range", "m/s", low=0.0),
         "t_cross": Param("scalar", "s", default=0.0),
+        "through_spread": Param("scalar_or_vec3", "m", default=0.0, low=0.0),
     }
 
-    def __init__(self, through: Any, direction: Any, speed: Any, t_cross: float = 0.0) -> None:
+    def __init__(self, through: Any, direction: Any, speed: Any, t_cross: float = 0.0,
+                 through_spread: Any = 0.0) -> None:
         super().__init__()
-        self.through = np.array(through, dtype=float)
+        self.through_nominal = np.array(through, dtype=float)
+        self.through_spread = np.broadcast_to(np.asarray(through_spread, dtype=float), (3,)).copy()
+        self.through = self.through_nominal.copy()
         d = np.array(direction, dtype=float)
         self.direction = d / np.linalg.norm(d)
         lo_hi = (float(speed), float(speed)) if _is_number(speed) else (float(speed[0]), float(speed[1]))
@@ -245,6 +251,8 @@ class ConstantVelocityMotion(_Analytic):
         lo, hi = self.speed_range
         # always one draw, so the stream stays aligned whether the range is a point or not
         self.speed = float(lo + (hi - lo) * rng.random())
+        if np.any(self.through_spread):
+            self.through = self.through_nominal + self.through_spread * rng.uniform(-1.0, 1.0, 3)
         super()._reset(rng)
 
     def position_at(self, t: float) -> FloatArray:

@@ -34,7 +34,7 @@ from wbsafe.exceptions import ParameterError, ShapeError
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-__all__ = ["PositionSensor", "SensorReading"]
+__all__ = ["CameraReading", "CameraSensor", "PositionSensor", "SensorReading"]
 
 #: rounding guard for the tick schedule (k dt rate is not exact in floating point)
 _TICK_EPS = 1e-9
@@ -184,3 +184,208 @@ class PositionSensor:
             got = np.all(np.isfinite(taken), axis=1)
             self._last[got] = taken[got]
         return SensorReading(out, True, outlier, dropped, frozen)
+
+
+@dataclass(frozen=True, eq=False)
+class CameraReading(SensorReading):
+    """A camera's reading: :class:`SensorReading` plus what the tracker is told and why
+    readings were lost.
+
+    Attributes:
+        R: (n, 3, 3) the stated covariance of each delivered reading [m^2] (the range model
+            only: the per-obstacle scale and the bursts are not known to the tracker); NaN
+            rows where nothing was delivered.
+        out_of_view: (n,) outside the field of view or the depth range at this tick.
+        occluded: (n,) the line of sight to the centre crosses a robot capsule.
+        noise_scale: (n,) the true noise scale at this tick (per-obstacle scale times burst).
+    """
+
+    R: FloatArray
+    out_of_view: BoolArray
+    occluded: BoolArray
+    noise_scale: FloatArray
+
+
+class CameraSensor(PositionSensor):
+    """A depth camera (stereo or RGB-D) measuring obstacle centres.
+
+    Noise model (``docs/maths.md``, "The camera"): at range ``rho = ||x - c||`` from the
+    camera centre ``c``, along the viewing ray ``d = (x - c) / rho``,
+
+        lateral std  sigma_lat(rho) = s_j b_j(t) noise_std (rho / ref_range),
+        depth std    sigma_dep(rho) = s_j b_j(t) depth_ratio noise_std (rho / ref_range)^2,
+
+    the usual growth for triangulating depth sensors: disparity is measured with a
+    constant pixel error, so the depth error grows with the square of the range and the
+    lateral (pixel) error linearly. ``noise_std`` [m] is the lateral std at ``ref_range``
+    (default 1 m) and ``depth_ratio`` the depth/lateral ratio there (default 4).
+    ``s_j`` is the obstacle's own noise scale (log-normal with log-std ``spread``, drawn at
+    the first tick: texture, size and material differ between obstacles) and ``b_j(t)`` a
+    burst factor, ``burst_factor`` while a burst lasts (motion blur, glare): a burst starts
+    at a tick with probability ``burst_prob`` and ends with probability ``period /
+    burst_duration``. The reading's stated covariance ``R = sigma_lat0^2 (I - d d^T) +
+    sigma_dep0^2 d d^T`` uses the range model without ``s_j`` and ``b_j``, as a camera
+    driver would report it.
+
+    A reading is lost when the centre is outside the field of view ``fov`` (horizontal,
+    vertical [deg]) of a camera at ``position`` looking at ``target`` (image up along +z
+    of the world unless the view is vertical), outside ``[min_range, max_range]``, or when
+    the segment from the camera to the centre crosses one of the robot's capsules
+    (``capsules=(a, b, radius)`` given to :meth:`measure`; ``occlusion=False`` turns this
+    off). Dropouts, outliers, latency and freezes work as in :class:`PositionSensor`.
+
+    The random numbers of a tick are drawn whatever the settings, so a camera sweep over
+    ``noise_std`` meets the same draws at every level.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        control_dt: float,
+        rate: float,
+        noise_std: float,
+        *,
+        position: ArrayLike,
+        target: ArrayLike,
+        fov: tuple[float, float] = (70.0, 55.0),
+        depth_ratio: float = 4.0,
+        ref_range: float = 1.0,
+        min_range: float = 0.2,
+        max_range: float = 5.0,
+        spread: float = 0.0,
+        burst_prob: float = 0.0,
+        burst_duration: float = 0.5,
+        burst_factor: float = 3.0,
+        occlusion: bool = True,
+        **position_sensor: object,
+    ) -> None:
+        super().__init__(n, control_dt, rate, noise_std, **position_sensor)  # type: ignore[arg-type]
+        self.position = np.asarray(position, dtype=float).reshape(3)
+        tgt = np.asarray(target, dtype=float).reshape(3)
+        fwd = tgt - self.position
+        if not (np.all(np.isfinite(fwd)) and np.linalg.norm(fwd) > 1e-9):
+            raise ParameterError("camera target must differ from the camera position")
+        fwd /= np.linalg.norm(fwd)
+        up = np.array([0.0, 0.0, 1.0]) if abs(fwd[2]) < 0.99 else np.array([1.0, 0.0, 0.0])
+        right = np.cross(fwd, up)
+        right /= np.linalg.norm(right)
+        self.axes = np.array([right, np.cross(right, fwd), fwd])  # rows: image x, image y, optical axis
+        h, v = (float(x) for x in fov)
+        if not (0 < h < 180 and 0 < v < 180):
+            raise ParameterError(f"fov must be two angles in (0, 180) degrees; got {fov!r}")
+        self.tan_half = np.tan(np.radians([h / 2.0, v / 2.0]))
+        for name, val in (("depth_ratio", depth_ratio), ("ref_range", ref_range), ("burst_duration", burst_duration),
+                          ("burst_factor", burst_factor)):
+            if not (math.isfinite(float(val)) and float(val) > 0):
+                raise ParameterError(f"{name} must be a positive number; got {val!r}")
+        if not (0 <= float(min_range) < float(max_range)):
+            raise ParameterError(f"need 0 <= min_range < max_range [m]; got {min_range!r}, {max_range!r}")
+        if not (math.isfinite(float(spread)) and float(spread) >= 0):
+            raise ParameterError(f"spread must be >= 0 (log-std of the per-obstacle noise scale); got {spread!r}")
+        self.depth_ratio, self.ref_range = float(depth_ratio), float(ref_range)
+        self.min_range, self.max_range = float(min_range), float(max_range)
+        self.spread = float(spread)
+        self.burst_prob = _prob("burst_prob", burst_prob)
+        self.burst_exit = min(1.0, (1.0 / self.rate) / float(burst_duration))
+        self.burst_factor = float(burst_factor)
+        self.occlusion = bool(occlusion)
+
+    def reset(self) -> None:
+        """Forget the queue, the last delivery, the obstacles' noise scales and the bursts."""
+        super().reset()
+        self._last = np.full((self.n, 12), np.nan)  # a delivery is the reading and its R
+        self._scale: FloatArray | None = None
+        self._burst = np.zeros(self.n, dtype=bool)
+
+    def stated_cov(self, x: FloatArray) -> FloatArray:
+        """(n, 3, 3) covariance the camera reports for centres ``x`` (n, 3) [m^2]."""
+        ray = x - self.position
+        rho = np.linalg.norm(ray, axis=1)
+        d = ray / np.maximum(rho, 1e-12)[:, None]
+        lat = self.noise_std * rho / self.ref_range
+        dep = self.depth_ratio * self.noise_std * (rho / self.ref_range) ** 2
+        dd = np.einsum("ni,nj->nij", d, d)
+        return np.asarray(lat[:, None, None] ** 2 * (np.eye(3) - dd) + dep[:, None, None] ** 2 * dd)
+
+    def visible(self, x: FloatArray) -> BoolArray:
+        """(n,) centres inside the field of view and the depth range."""
+        local = (x - self.position) @ self.axes.T
+        depth = local[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inside = ((np.abs(local[:, 0]) <= self.tan_half[0] * depth)
+                      & (np.abs(local[:, 1]) <= self.tan_half[1] * depth))
+        rho = np.linalg.norm(x - self.position, axis=1)
+        return np.asarray(inside & (depth > 0) & (rho >= self.min_range) & (rho <= self.max_range))
+
+    def blocked(self, x: FloatArray, capsules: tuple[FloatArray, FloatArray, FloatArray] | None) -> BoolArray:
+        """(n,) lines of sight from the camera to ``x`` that cross a capsule ``(a, b, radius)``."""
+        if capsules is None or not self.occlusion:
+            return np.zeros(self.n, dtype=bool)
+        from wbsafe.geometry import segment_pairs
+
+        a, b, radius = capsules
+        K = a.shape[0]
+        A = np.vstack([a, np.repeat(self.position[None], self.n, axis=0)])
+        B = np.vstack([b, x])
+        rad = np.concatenate([radius, np.zeros(self.n)])
+        reach = 0.5 * np.linalg.norm(B - A, axis=1) + rad
+        pairs = np.array([(K + j, k) for j in range(self.n) for k in range(K)], dtype=np.int64).reshape(-1, 2)
+        rows, _p1, _p2, dist, _nrm = segment_pairs(A, B, rad, pairs, reach, 0.0)
+        out = np.zeros(self.n, dtype=bool)
+        out[pairs[rows[dist <= 0.0], 0] - K] = True
+        return out
+
+    def measure(  # type: ignore[override]
+        self, k: int, positions: ArrayLike, rng: np.random.Generator,
+        capsules: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+    ) -> CameraReading:
+        """The reading at control step ``k`` of the true centres ``positions`` (n, 3) [m];
+        ``capsules`` = the robot's capsule ends ``a``, ``b`` (K, 3) and radii (K,) now."""
+        X = np.asarray(positions, dtype=float)
+        if X.shape != (self.n, 3):
+            raise ShapeError(f"positions must have shape ({self.n}, 3), got {X.shape}")
+        none = np.zeros(self.n, dtype=bool)
+        nan_R = np.full((self.n, 3, 3), np.nan)
+        if not self.is_tick(k):
+            return CameraReading(np.full((self.n, 3), np.nan), False, none, none, False, nan_R, none, none,
+                                 np.full(self.n, np.nan))
+        self.ticks += 1
+        z = rng.standard_normal((self.n, 3))
+        u_out = rng.random(self.n)
+        e = rng.standard_normal((self.n, 3))
+        u_drop = rng.random(self.n)
+        g_scale = rng.standard_normal(self.n)
+        u_burst = rng.random(self.n)
+        if self._scale is None:
+            self._scale = np.exp(self.spread * g_scale)
+        self._burst = np.where(self._burst, u_burst >= self.burst_exit, u_burst < self.burst_prob)
+        scale = self._scale * np.where(self._burst, self.burst_factor, 1.0)
+        ray = X - self.position
+        rho = np.linalg.norm(ray, axis=1)
+        d = ray / np.maximum(rho, 1e-12)[:, None]
+        lat = scale * self.noise_std * rho / self.ref_range
+        dep = scale * self.depth_ratio * self.noise_std * (rho / self.ref_range) ** 2
+        # noise: the depth component along d, the lateral ones across it
+        along = np.sum(z * d, axis=1)
+        y = X + lat[:, None] * (z - along[:, None] * d) + dep[:, None] * along[:, None] * d
+        outlier = u_out < self.outlier_prob
+        if outlier.any():
+            e /= np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-12)
+            y[outlier] += self.outlier_magnitude * (lat[outlier, None] + dep[outlier, None]) * e[outlier]
+        out_of_view = ~self.visible(X)
+        occluded = self.blocked(X, capsules) & ~out_of_view
+        dropped = (u_drop < self.dropout_prob) | out_of_view | occluded
+        y[dropped] = np.nan
+        R = self.stated_cov(X)
+        R[dropped] = np.nan
+        self._queue.append(np.concatenate([y, R.reshape(self.n, 9)], axis=1))
+        taken = self._queue.popleft() if len(self._queue) > self.latency else np.full((self.n, 12), np.nan)
+        frozen = self.frozen_at(k * self.control_dt)
+        if frozen:
+            out = self._last.copy()
+        else:
+            out = taken
+            got = np.all(np.isfinite(taken), axis=1)
+            self._last[got] = taken[got]
+        return CameraReading(out[:, :3].copy(), True, outlier, dropped, frozen, out[:, 3:].reshape(self.n, 3, 3).copy(),
+                             out_of_view, occluded, scale)

@@ -1,0 +1,273 @@
+"""``wbsafe tune``: a fair comparison of safety methods, each at its best caution.
+
+For every method, its one caution knob (``fixed-margin``: ``margin``; ``dr-radius``:
+``kappa``; the DR methods: ``kappa``; ``kappa=auto`` counts as no knob) is chosen on
+*training* seeds as the least cautious value of an ordered grid whose collision rate has an
+upper 95 % Wilson bound of at most ``max_collision`` (default 2 %); then every method runs
+with its chosen knob on *held-out* seeds of the same scenario distribution, beside the
+unfiltered nominal controller and the oracle (a CBF with a 1 cm margin given the true
+obstacle state). Training and held-out seeds come from the scenario's seed key with
+``/train`` and ``/test`` appended, so they never overlap, and every method meets the same
+obstacle and noise streams in trial ``i`` of each set (paired).
+
+Training is sequential per value, least cautious first: trials run in chunks, and a value is
+dropped as soon as its collision count makes the bound unreachable within ``train_trials``
+(with 200 trials one collision already does), so the cost is mostly the accepted value's.
+
+Output in ``--out``: ``train/`` and ``test/`` sweep folders (resumable), ``tune.json`` (the
+chosen knobs, every training value's counts) and ``tune.md`` (the held-out table), and
+``tradeoff.png`` (collision rate against median time to goal, training values and the
+held-out results).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wbsafe.exceptions import ParameterError
+from wbsafe.experiments.summary import wilson_interval
+from wbsafe.experiments.sweep import SweepSpec, Task, read_rows, run_sweep, run_task
+
+__all__ = ["DEFAULT_GRIDS", "MethodChoice", "register", "tune"]
+
+#: Ordered knob grids, least cautious first: ``method -> (knob, values)``.
+DEFAULT_GRIDS: dict[str, tuple[str, tuple[Any, ...]]] = {
+    "fixed-margin": ("margin", (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.12, 0.15, 0.2)),
+    "dr-radius": ("kappa", (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)),
+    "drcbf": ("kappa", (0.0, 0.1, 0.25, 0.5, 1.0, 1.5, 2.0)),
+    "drcbf-tight": ("kappa", (0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0)),
+    "drcbf-dir": ("kappa", (0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0)),
+}
+#: Parameters fixed for a method's knob search (dr-radius's knob is its whole inflation).
+FIXED_PARAMS: dict[str, dict[str, Any]] = {"dr-radius": {"margin": 0.0}}
+ORACLE_MARGIN = 0.01
+
+
+@dataclass(frozen=True)
+class MethodChoice:
+    """A method's training result: its label, method, the chosen parameters, and per
+    tried value ``(value, trials, collisions, median time to goal)``."""
+
+    label: str
+    method: str
+    params: dict[str, Any]
+    tried: list[tuple[Any, int, int, float]]
+    passed: bool
+
+
+def _split(text: str) -> tuple[str, dict[str, Any]]:
+    """``method`` or ``method:k=v`` (``drcbf-dir:kappa=auto``)."""
+    from wbsafe.experiments.sweep_cli import _grid_value
+
+    method, _, rest = text.partition(":")
+    params = {}
+    for item in filter(None, rest.split(",")):
+        k, _, v = item.partition("=")
+        params[k] = _grid_value(v)
+    return method, params
+
+
+def _cell(rows: Sequence[dict[str, Any]], method: str, params: dict[str, Any]) -> list[dict[str, Any]]:
+    want = json.dumps(params, sort_keys=True)
+    return [r for r in rows if r["method"] == method and r.get("cell_params", "{}") == want]
+
+
+def _median_ttg(rows: Sequence[dict[str, Any]]) -> float:
+    t = [float(r["time_to_goal"]) for r in rows if r["outcome"] == "success"]
+    return float(np.median(t)) if t else math.nan
+
+
+def _can_still_pass(k: int, n_total: int, max_collision: float) -> bool:
+    return wilson_interval(k, n_total)[1] <= max_collision
+
+
+def tune(
+    scenario: str,
+    methods: Sequence[str],
+    sigma: float,
+    out: str | Path,
+    *,
+    train_trials: int = 200,
+    test_trials: int = 1000,
+    max_collision: float = 0.02,
+    workers: int = 1,
+    chunk: int = 50,
+    overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+    fn: Callable[[Task], dict[str, Any]] = run_task,
+) -> tuple[list[MethodChoice], list[dict[str, Any]]]:
+    """Tune every method on training seeds, run all on held-out seeds (module docstring).
+
+    Args:
+        scenario: scenario name or file.
+        methods: ``method`` (its grid from :data:`DEFAULT_GRIDS`) or ``method:k=v,...`` (fixed
+            parameters, no knob, e.g. ``drcbf-dir:kappa=auto``).
+        sigma: sensor noise [m].
+        out: output folder.
+        train_trials: trials per training value; test_trials: held-out trials per method.
+        max_collision: the largest allowed upper 95 % Wilson bound of the collision rate.
+        workers: parallel trial processes.
+        chunk: training trials per batch between the early-stopping checks.
+        overrides: scenario keys set for every trial.
+        fn: the trial function (tests substitute a cheap one).
+
+    Returns:
+        ``(choices, summary rows)``; also written to ``out`` (module docstring).
+    """
+    out = Path(out)
+    ov = dict(overrides or {})
+    base = SweepSpec(scenario, ("nominal",), (sigma,), 1, overrides=ov)
+    train_key, test_key = f"{base.key}/train", f"{base.key}/test"
+    choices: list[MethodChoice] = []
+    for text in methods:
+        method, fixed = _split(text)
+        label = text
+        if fixed or method not in DEFAULT_GRIDS:
+            choices.append(MethodChoice(label, method, fixed, [], True))
+            continue
+        knob, grid = DEFAULT_GRIDS[method]
+        extra = FIXED_PARAMS.get(method, {})
+        tried: list[tuple[Any, int, int, float]] = []
+        chosen: dict[str, Any] | None = None
+        for value in grid:
+            params = {**extra, knob: value}
+            spec = SweepSpec(scenario, (method,), (sigma,), train_trials, {k: (v,) for k, v in params.items()},
+                             overrides=ov, seed_key=train_key)
+            while True:
+                rows = _cell(read_rows(out / "train"), method, params) if (out / "train").exists() else []
+                k = sum(r["outcome"] == "collision" for r in rows)
+                if len(rows) >= train_trials or not _can_still_pass(k, train_trials, max_collision):
+                    break
+                run_sweep(spec, out / "train", workers=workers, progress=progress, max_tasks=chunk, fn=fn)
+            n, k = len(rows), sum(r["outcome"] == "collision" for r in rows)
+            tried.append((value, n, k, _median_ttg(rows)))
+            if progress:
+                print(f"[tune] {method} {knob}={value}: {k} collisions in {n} training trials", flush=True)
+            if n >= train_trials and wilson_interval(k, n)[1] <= max_collision:
+                chosen = params
+                break
+        passed = chosen is not None
+        choices.append(MethodChoice(label, method, chosen or {**extra, knob: grid[-1]}, tried, passed))
+    # held-out: the chosen knobs, the unfiltered nominal controller, and the oracle
+    runs = [(c.label, c.method, c.params, ov) for c in choices]
+    runs += [("none (unfiltered)", "none", {}, ov),
+             ("oracle", "fixed-margin", {"margin": ORACLE_MARGIN}, {**ov, "sensor.oracle": True})]
+    table: list[dict[str, Any]] = []
+    for label, method, params, o in runs:
+        folder = out / ("test-oracle" if o.get("sensor.oracle") else "test")
+        spec = SweepSpec(scenario, (method,), (sigma,), test_trials, {k: (v,) for k, v in params.items()},
+                         overrides=o, seed_key=test_key)
+        run_sweep(spec, folder, workers=workers, progress=progress, fn=fn)
+        rows = _cell(read_rows(folder), method, params)
+        n = len(rows)
+        counts = {o_: sum(r["outcome"] == o_ for r in rows) for o_ in ("success", "collision", "stuck")}
+        table.append({"label": label, "method": method, "params": params, "n": n, **counts,
+                      "collision_ci": wilson_interval(counts["collision"], n), "success_ci":
+                      wilson_interval(counts["success"], n), "time_to_goal_median": _median_ttg(rows)})
+    oracle_t = table[-1]["time_to_goal_median"]
+    for row in table:
+        row["time_vs_oracle"] = row["time_to_goal_median"] / oracle_t if oracle_t > 0 else math.nan
+    _write(out, scenario, sigma, choices, table, max_collision)
+    return choices, table
+
+
+def _write(out: Path, scenario: str, sigma: float, choices: list[MethodChoice], table: list[dict[str, Any]],
+           max_collision: float) -> None:
+    from wbsafe.experiments.summary import param_text
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "tune.json").write_text(json.dumps({
+        "scenario": scenario, "sigma": sigma, "max_collision": max_collision,
+        "choices": [{"label": c.label, "method": c.method, "params": c.params, "passed": c.passed,
+                     "tried": [list(t) for t in c.tried]} for c in choices],
+        "held_out": table,
+    }, indent=1, default=float))
+    lines = [f"## {scenario}, sigma = {sigma:g} m: every method at its tuned caution", "",
+             f"Knob chosen on training seeds: the least cautious value with collision upper 95% Wilson bound "
+             f"<= {max_collision:.0%}; held-out seeds below.", "",
+             "| method | chosen | n | success [95% CI] | collision [95% CI] | stuck | median time to goal [s] | "
+             "vs oracle |", "|---|---|---|---|---|---|---|---|"]
+    for r in table:
+        prm = ", ".join(param_text(k, v) for k, v in r["params"].items()) or "-"
+        lo, hi = r["success_ci"]
+        clo, chi_ = r["collision_ci"]
+        n = max(r["n"], 1)
+        lines.append(f"| {r['label']} | {prm} | {r['n']} | {r['success'] / n:.3f} [{lo:.3f}, {hi:.3f}] | "
+                     f"{r['collision'] / n:.3f} [{clo:.3f}, {chi_:.3f}] | {r['stuck'] / n:.3f} | "
+                     f"{r['time_to_goal_median']:.3f} | {r['time_vs_oracle']:.3f} |")
+    failed = [c.label for c in choices if not c.passed]
+    if failed:
+        lines += ["", f"No value of the grid met the bound for: {', '.join(failed)} (the most cautious one ran)."]
+    (out / "tune.md").write_text("\n".join(lines) + "\n")
+    _plot(out / "tradeoff.png", scenario, choices, table)
+
+
+def _plot(path: Path, scenario: str, choices: list[MethodChoice], table: list[dict[str, Any]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.8))
+    for c in choices:
+        pts = [(t[3], t[2] / t[1]) for t in c.tried if t[1] and math.isfinite(t[3])]
+        if pts:
+            xs, ys = zip(*pts, strict=True)
+            ax.plot(xs, ys, marker=".", alpha=0.5, label=f"{c.label} (training)")
+    for r in table:
+        if math.isfinite(r["time_to_goal_median"]) and r["n"]:
+            ax.scatter([r["time_to_goal_median"]], [r["collision"] / r["n"]], marker="*", s=120,
+                       label=f"{r['label']} (held out)")
+    ax.set_xlabel("median time to goal of the successful trials [s]")
+    ax.set_ylabel("collision rate")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6)
+    ax.set_title(f"{scenario}: collision against time (lower left is better)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from wbsafe.scenario import parse_override
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods:
+        raise ParameterError("--methods: give at least one method")
+    _choices, _table = tune(args.scenario, methods, args.sigma, args.out, train_trials=args.train_trials,
+                            test_trials=args.test_trials, max_collision=args.max_collision, workers=args.workers,
+                            overrides=dict(parse_override(o) for o in args.set))
+    print((Path(args.out) / "tune.md").read_text())
+    return 0
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``wbsafe tune`` to the CLI."""
+    import os
+
+    p = sub.add_parser(
+        "tune",
+        help="fair comparison: each method's caution tuned on training seeds, judged on held-out seeds",
+        description="Choose each method's caution knob on training seeds (least cautious value whose collision "
+        "rate's upper 95%% Wilson bound is <= --max-collision), then run every method with its knob, the "
+        "unfiltered nominal controller and the oracle on held-out seeds.",
+    )
+    p.add_argument("--scenario", required=True, help="scenario name or .toml path")
+    p.add_argument("--methods", default="fixed-margin,dr-radius,drcbf-tight,drcbf-dir,drcbf-dir:kappa=auto",
+                   help="comma-separated methods; method:k=v fixes parameters (no knob), e.g. drcbf-dir:kappa=auto")
+    p.add_argument("--sigma", type=float, required=True, help="sensor noise [m] (camera: lateral std at 1 m)")
+    p.add_argument("--train-trials", type=int, default=200, help="training trials per knob value (default 200)")
+    p.add_argument("--test-trials", type=int, default=1000, help="held-out trials per method (default 1000)")
+    p.add_argument("--max-collision", type=float, default=0.02, help="bound on the collision rate (default 0.02)")
+    p.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1), help="parallel workers")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
+    p.add_argument("--out", required=True, help="output folder (resumable)")
+    p.set_defaults(func=_cmd_tune)
