@@ -48,6 +48,7 @@ The layout (defaults in brackets)::
                process_std (Q = std^2 I6 per prediction) | Q (6x6 per prediction) [accel_psd 1.0],
                predict ["every-step" | "on-reading": predict only when a reading arrives],
                init ["reading" | "prior": start from N(0, P0)], init_pos_std [noise_std m],
+               meas_std [the sensor's noise_std m: the reading noise the tracker assumes],
                init_vel_std [1.0 m/s], gate_prob [none; 1 = none],
                reject_repeats [true: drop a reading equal to the last one],
                reinit_after [3 gate rejections in a row restart the track]
@@ -243,12 +244,15 @@ class TrackerSpec:
     At most one of ``accel_psd`` [m^2/s^3] (continuous white-noise acceleration),
     ``accel_std`` [m/s^2] (discrete, per prediction), ``process_std`` (``Q = process_std^2
     I6`` per prediction, the paper's 0.015) and ``Q`` (6x6); none: ``accel_psd = 1``.
+    ``meas_std`` [m]: the noise the tracker assumes for a reading without its own
+    covariance (default: the sensor's ``noise_std``; smaller models an over-confident tracker).
     """
 
     accel_std: float | None = None
     process_std: float | None = None
     Q: tuple[tuple[float, ...], ...] | None = None
     accel_psd: float | None = None
+    meas_std: float | None = None
     init_vel_std: float = 1.0
     init_pos_std: float | None = None
     init: str = "reading"
@@ -791,6 +795,8 @@ def _parse_tracker(file: Path | str, data: Any) -> TrackerSpec:
     for k, unit in (("accel_psd", "m^2/s^3"), ("accel_std", "m/s^2"), ("process_std", "")):
         if k in tbl:
             kw[k] = _number(file, f"tracker.{k}", tbl[k], low=0.0, unit=unit)
+    if "meas_std" in tbl:
+        kw["meas_std"] = _number(file, "tracker.meas_std", tbl["meas_std"], low=0.0, low_open=True, unit="m")
     if "init_pos_std" in tbl:
         kw["init_pos_std"] = _number(
             file, "tracker.init_pos_std", tbl["init_pos_std"], low=0.0, low_open=True, unit="m"

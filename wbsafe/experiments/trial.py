@@ -505,7 +505,8 @@ def run_trial(
     trackers: list[ObstacleTracker] = []
     if m and not oracle:
         sensor = sensor_spec.make_sensor(m, dt)
-        trackers = [ObstacleTracker(dt, sensor_spec.noise_std, **sc.tracker.tracker_kwargs()) for _ in range(m)]
+        meas_std = sensor_spec.noise_std if sc.tracker.meas_std is None else sc.tracker.meas_std
+        trackers = [ObstacleTracker(dt, meas_std, **sc.tracker.tracker_kwargs()) for _ in range(m)]
     camera = isinstance(sensor, CameraSensor)
 
     truth = GroundTruthDistance(robot, exact_distance=exact_distance)
