@@ -1,4 +1,4 @@
-"""Tests of wbsafe.filter.SafetyFilter (issue 4): every method on the Panda and the UR3.
+"""Tests of wbsafe.filter.SafetyFilter: every method on the Panda and the UR3.
 
 What is checked, and against what:
 

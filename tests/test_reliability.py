@@ -136,6 +136,6 @@ def test_every_method_met_hostile_scenes():
     """Runs after the property test (file order): every method got examples; the counts
     are printed for the record (``-s``)."""
     if not COUNTS:
-        pytest.skip("the property test did not run in this session (selected out)")
+        pytest.skip("the property test did not run in this pytest run (selected out)")
     print(f"\nhypothesis examples per method: {dict(sorted(COUNTS.items()))}, total {sum(COUNTS.values())}")
     assert set(COUNTS) == set(METHODS)

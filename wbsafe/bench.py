@@ -43,7 +43,7 @@ from wbsafe.robot import Robot
 
 FloatArray = NDArray[np.float64]
 
-METHODS = ["nominal", "fixed-margin", "dr-radius", "drcbf", "drcbf-tight"]
+METHODS = ["nominal", "fixed-margin", "dr-radius", "drcbf", "drcbf-tight", "drcbf-dir"]
 PARTS = ["kinematics", "geometry", "assembly", "solve", "total"]
 
 
