@@ -1,6 +1,6 @@
 """Test helpers shared by the DR tests: Gaussians inside the ambiguity sets, empirical CVaR.
 
-The maths note (``shared/docs/drcbf-math.md``, section 7) says how each DR claim is
+``docs/maths.md`` ("How the bounds are checked") says how each DR claim is
 checked: draw ``N(mu', Sigma')`` inside the set around a belief, sample the obstacle state
 ``(xi, v)``, and compare the empirical CVaR of the true ``G`` with the bound (or with 0 at
 a filter's output). This module holds the sampling part, so the barrier, ambiguity and

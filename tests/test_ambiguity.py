@@ -163,7 +163,7 @@ def test_proposition_1_random_gaussians_in_w2_ball() -> None:
 
 
 def test_marginal_w2_is_at_most_joint_w2() -> None:
-    """Projection is 1-Lipschitz (note section 2), so marginals stay in the joint ball."""
+    """Projection is 1-Lipschitz (docs/maths.md, "Belief and ambiguity sets"), so marginals stay in the joint ball."""
     rng = np.random.default_rng(7)
     for _ in range(100):
         S = random_belief_cov(rng)
@@ -205,7 +205,7 @@ def test_surrogate_set_per_block() -> None:
     assert s.lam_v == pytest.approx((0.2 + r_v) ** 2, rel=1e-12)
     assert s.lam_xi_lo == pytest.approx(max(0.0, 0.01 - r_xi) ** 2)
     assert s.lam_v_lo == pytest.approx(max(0.0, 0.1 - r_v) ** 2)
-    # Per-block radii are smaller than the joint one (the point of note 4b.1).
+    # Per-block radii are smaller than the joint one (docs/maths.md, "Belief and ambiguity sets").
     j = surrogate_set(S, 0.5, "joint")
     assert s.r_xi < j.r_xi and s.lam_xi < j.lam_xi
 

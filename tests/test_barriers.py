@@ -166,7 +166,7 @@ def chi3_tail_by_quadrature(eps: float) -> tuple[float, float]:
 
 
 def ref_G(c: dict[str, Any], alpha: float, d: float, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """True G for samples xi, v of shape (N, 3) (note section 1), written out."""
+    """True G for samples xi, v of shape (N, 3) (docs/maths.md, "One link-obstacle pair"), written out."""
     dd = c["p"] - xi
     a = c["J"] @ c["u"]
     return (
@@ -516,7 +516,7 @@ def test_bound_dominates_empirical_cvar_in_the_ambiguity_set(mode: str) -> None:
 
 
 def test_per_block_robustness_is_below_joint() -> None:
-    """Median ratio of the robustness terms, per-block vs joint ball (note 4b: about 1/3)."""
+    """Median ratio of the robustness terms, per-block vs joint ball (about 1/3)."""
     rng = np.random.default_rng(33)
     ratios: dict[str, list[float]] = {"chi": [], "markov": []}
     for _ in range(200):

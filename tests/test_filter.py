@@ -5,8 +5,9 @@ What is checked, and against what:
 - pass-through of commands that already satisfy every constraint;
 - unsafe commands are changed, and the output satisfies every stacked constraint, with
   the residuals recomputed here in numpy from the FilterProblem's data, and that data
-  compared with the barrier formulas of the maths note written out per pair (sections 1,
-  3, 4, 4b; chi tail moments from scipy.stats.chi2 as in the note);
+  compared with the barrier formulas of docs/maths.md written out per pair ("One
+  link-obstacle pair", "Theorem 1, corrected", "The tight bound", "The directional bound";
+  chi tail moments from scipy.stats.chi2);
 - the DR guarantee at the filter's output: Gaussians inside each method's ambiguity set
   (tests/dro_sampling.py), empirical CVaR of the true G <= 0 up to Monte Carlo error,
   and the same check failing for the nominal filter's output;
@@ -17,7 +18,7 @@ What is checked, and against what:
 
 Scenes are random but seeded. Obstacles are placed at a stand-off beyond the placing
 method's ``effective_radius`` (where ``u = 0`` becomes feasible at rest), because the DR
-constraints are conservative: with the note's default ``kappa = 1.2`` and d_s = 0.12 m,
+constraints are conservative: with the default ``kappa = 1.2`` and d_s = 0.12 m,
 the tight per-block constraint needs 0.16 m (std 3 mm, 0.01 m/s) to 0.46 m (std 2 cm,
 0.05 m/s) between witness point and obstacle centre before ``u = 0`` is feasible, and
 Theorem 1 (``drcbf``) needs ``||p - mu_xi|| > c / 2`` (0.09 to 0.45 m for the same
@@ -100,7 +101,7 @@ def ball(S: np.ndarray, kappa: float) -> tuple[float, float]:
 def reference_residual(
     method: str, prm: dict[str, Any], p: np.ndarray, J: np.ndarray, d_s: float, ob: Obstacle, u: np.ndarray
 ) -> float:
-    """Left minus right side of one pair's constraint at ``u``, from the note's formulas."""
+    """Left minus right side of one pair's constraint at ``u``, from the formulas of docs/maths.md."""
     alpha, margin = prm["alpha"], prm["margin"]
     mean, cov = ob.mean, ob.cov
     a = J @ u

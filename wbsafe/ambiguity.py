@@ -1,9 +1,9 @@
 """Wasserstein ambiguity sets around a Gaussian belief and the constants they need.
 
 Equation numbers refer to the paper ("Distributionally Robust Safe Control of Robotic
-Manipulators in Dynamic Environments", ``shared/papers/dr-cbf-manipulators.txt``);
-section numbers to the project's maths note (``shared/docs/drcbf-math.md``), which
-corrects the paper's printing errors.
+Manipulators in Dynamic Environments"); ``docs/maths.md`` holds the maths as implemented,
+with the paper's printing errors corrected ("Belief and ambiguity sets", "Theorem 1,
+corrected").
 
 The belief is ``N(mu, Sigma)`` over the obstacle state ``(xi, v)``: position [m] in
 components 0..2, velocity [m/s] in components 3..5. Every function here is pure.
@@ -36,7 +36,7 @@ __all__ = [
 
 AmbiguityMode = Literal["joint", "per-block"]
 """``"joint"``: one W2 ball over the 6-D state (the paper's eq. 9-14).
-``"per-block"``: one ball per marginal, position and velocity (note section 4b.1)."""
+``"per-block"``: one ball per marginal, position and velocity (docs/maths.md, "Belief and ambiguity sets")."""
 
 AMBIGUITY_MODES: tuple[str, ...] = get_args(AmbiguityMode)
 
@@ -144,7 +144,7 @@ def spectral_bounds(cov: ArrayLike, r: float) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class SurrogateSet:
-    """Surrogate ambiguity set of eq. 12 (joint) or of note section 4b.1 (per-block).
+    """Surrogate ambiguity set of eq. 12 (joint) or of docs/maths.md, "Belief and ambiguity sets" (per-block).
 
     Every Gaussian ``N(mu', Sigma')`` in the set satisfies
     ``||mu'_xi - mu_xi|| <= r_xi``, ``lam_xi_lo I <= Sigma'_xixi <= lam_xi I`` and the
@@ -265,7 +265,7 @@ def surrogate_arrays(covs: NDArray[np.float64], kappa: float, mode: AmbiguityMod
         covs: Stack of 6x6 covariances, shape (M, 6, 6).
         kappa: Radius scale of eq. 10, ``>= 0``.
         mode: ``"joint"`` (one ball over the 6-D state, the paper's eq. 10-14) or
-            ``"per-block"`` (a ball per block, note section 4b.1).
+            ``"per-block"`` (a ball per block, docs/maths.md, "Belief and ambiguity sets").
 
     Returns:
         Dict with keys ``r_xi, r_v, lam_xi, lam_v, lam_xi_lo, lam_v_lo``, each (M,).
@@ -279,7 +279,7 @@ def surrogate_set(cov: ArrayLike, kappa: float, mode: AmbiguityMode = "joint") -
     """Surrogate ambiguity set of a 6-D belief covariance.
 
     ``"joint"`` (the paper, eq. 10-14): ``r = kappa sqrt(tr Sigma)``, spectral bounds of
-    the full ``Sigma``. ``"per-block"`` (note section 4b.1):
+    the full ``Sigma``. ``"per-block"`` (docs/maths.md, "Belief and ambiguity sets"):
     ``r_xi = kappa sqrt(tr Sigma_xixi)``, ``r_v = kappa sqrt(tr Sigma_vv)`` and the
     bounds of eq. 13-14 applied to each diagonal block with its own radius.
 
@@ -312,7 +312,7 @@ def tau(eps: float) -> float:
 def chi3_tail_moments(eps: float) -> tuple[float, float]:
     """Mean of ``chi`` and of ``chi^2`` over the upper ``eps`` tail of ``chi ~ chi(3)``.
 
-    Closed forms of note section 4b.2, from ``x f_k(x) = k f_{k+2}(x)`` for the
+    Closed forms of docs/maths.md, "Belief and ambiguity sets", from ``x f_k(x) = k f_{k+2}(x)`` for the
     chi-square densities: with ``c`` the ``1 - eps`` quantile of ``chi2_3``,
     ``m1 = 2 sqrt(2/pi) P(chi2_4 >= c) / eps`` and ``m2 = 3 P(chi2_5 >= c) / eps``.
     Since ``chi -> (r + s chi)^2`` is increasing, ``CVaR_{1-eps}[(r + s chi)^2] =

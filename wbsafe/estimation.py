@@ -1,7 +1,7 @@
 """Obstacle state estimation: a constant-velocity Kalman filter per obstacle.
 
 Produces the Gaussian belief ``N(mu, Sigma)`` over ``(xi, v)`` that the barriers'
-ambiguity sets are built around (paper section IV-A, note section 2). The state order is
+ambiguity sets are built around (paper section IV-A, docs/maths.md, "Belief and ambiguity sets"). The state order is
 ``(x, y, z, vx, vy, vz)``: position [m], then velocity [m/s].
 
 Policy for bad measurements (every control step calls :meth:`ObstacleTracker.update`):

@@ -695,7 +695,7 @@ class KinematicState:
     safety filter's step uses the compiled equivalent, :meth:`joints_compiled`); a point ``p`` on the link of joint
     ``j`` then has ``J_p = S_j * (J_lin - skew(p) J_ang)`` (``S_j`` masks the joints that
     do not move it), which equals ``J_lin - skew(p - o_j) J_ang`` of the joint's own
-    world-aligned Jacobian (note section 1).
+    world-aligned Jacobian (docs/maths.md, "One link-obstacle pair").
 
     Attributes:
         q: (nq,) configuration.

@@ -93,7 +93,7 @@ def scaled_cones(
     """Cone parts ``A = coef J``, ``b = coef (alpha delta - mu_v)`` of each pair.
 
     With ``extra_row`` a fourth row ``[0, coef ||delta||]`` is appended: the velocity
-    block ``z_v = delta`` of the joint-ball bound (note section 4), which does not
+    block ``z_v = delta`` of the joint-ball bound (docs/maths.md, "The tight bound"), which does not
     depend on ``u``.
     """
     P = J.shape[0]

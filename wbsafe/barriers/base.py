@@ -9,7 +9,7 @@ second-order cones comes out,
 with ``u`` the joint velocities [rad/s] (shape (nv,)). A cone with ``m = 0`` rows is the
 linear constraint ``g_i^T u <= h_i``, ``g = -c``, ``h = d``.
 
-Notation (note section 1): witness point ``p`` [m], its world-aligned Jacobian ``J``
+Notation (docs/maths.md, "One link-obstacle pair"): witness point ``p`` [m], its world-aligned Jacobian ``J``
 (3 x nv), point velocity ``a = J u``, obstacle centre ``xi`` [m] and velocity ``v``
 [m/s], safety distance ``d_s`` [m] and
 
@@ -454,7 +454,7 @@ class Barrier(abc.ABC):
         """The CBF function for a given (e.g. true) obstacle state; ``<= 0`` is safe.
 
         ``G = -2 (p - xi)^T J u + 2 (p - xi)^T v - alpha (||p - xi||^2 - d^2)`` with
-        ``d = d_s + margin`` (note section 1). Belief-dependent inflations (dr-radius)
+        ``d = d_s + margin`` (docs/maths.md, "One link-obstacle pair"). Belief-dependent inflations (dr-radius)
         are robustness devices, not part of the safety distance, and are left out.
 
         Args:

@@ -1,4 +1,4 @@
-"""DR-radius CBF: the nominal CBF with a covariance-scaled radius (note section 5).
+"""DR-radius CBF: the nominal CBF with a covariance-scaled radius (docs/maths.md, "The other methods").
 
 This is what the paper's released code runs instead of the SOCP of Theorem 1.
 """

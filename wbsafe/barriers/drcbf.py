@@ -1,4 +1,4 @@
-"""DR-CBF of the paper: Theorem 1, with its printing errors corrected (note section 3)."""
+"""DR-CBF of the paper: Theorem 1, with its printing errors corrected (docs/maths.md, "Theorem 1, corrected")."""
 
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ class DrcbfBarrier(Barrier):
     W2 ball (Proposition 1). Young's inequality removed the ``-alpha h`` term, so the
     constraint demands an outward radial speed of at least ``alpha d^2 / (2 ||delta||)``
     at every distance: ``u = 0`` is never feasible, and the method does not reduce to the
-    nominal CBF as ``Sigma -> 0`` (note section 3). Leave out far pairs upstream.
+    nominal CBF as ``Sigma -> 0`` (docs/maths.md, "Theorem 1, corrected"). Leave out far pairs upstream.
 
     Args:
         alpha: CBF gain [1/s], ``> 0``. Default 10 (the paper's).

@@ -1,4 +1,4 @@
-"""Tight DR-CBF: the exact expansion of G, bounded term by term (note section 4, 4b)."""
+"""Tight DR-CBF: the exact expansion of G, bounded term by term (docs/maths.md, "The tight bound")."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ class DrcbfTightBarrier(Barrier):
     """Tight DR-CBF: ``G_nom(u) + robustness(u) <= 0``, one second-order cone per pair.
 
     Write ``xi = mu_xi + e``, ``v = mu_v + w``, ``delta = p - mu_xi``, ``a = J u``,
-    ``d = d_s + margin``. Exactly (note section 4),
+    ``d = d_s + margin``. Exactly (docs/maths.md, "The tight bound"),
 
         G = G_nom(u) + 2 e^T z_xi + 2 w^T z_v + (-2 e^T w - alpha ||e||^2),
         z_xi = a - mu_v + alpha delta,   z_v = delta,
@@ -46,7 +46,7 @@ class DrcbfTightBarrier(Barrier):
       ``Sigma``): ``CVaR[G] <= G_nom + C ||z|| + T``, ``z = [z_xi; z_v]``,
       ``C = 2 r + 2 tau sqrt(lam_hi)``. The cone is written with 4 rows,
       ``[C (J u + alpha delta - mu_v); C ||delta||]``, which has the same norm.
-    - ``ambiguity="per-block"`` (note 4b.1, a ball per marginal): ``CVaR[G] <= G_nom +
+    - ``ambiguity="per-block"`` (docs/maths.md, "Belief and ambiguity sets": a ball per marginal): ``CVaR[G] <= G_nom +
       C_xi ||z_xi|| + C_v ||delta|| + T``, ``C_xi = 2 r_xi + 2 tau sqrt(lam_xi)``,
       ``C_v = 2 r_v + 2 tau sqrt(lam_v)``. ``z_v = delta`` does not depend on ``u``, so
       ``C_v ||delta||`` is a constant and the cone has 3 rows.
@@ -55,7 +55,7 @@ class DrcbfTightBarrier(Barrier):
     in joint mode):
 
     - ``tail="markov"``: ``T = (r_v^2 + 3 lam_v) / (alpha eps)`` (``CVaR <= E / eps``);
-    - ``tail="chi"`` (note 4b.2): ``||w|| <= r_v + sqrt(lam_v) chi``, ``chi ~ chi(3)``,
+    - ``tail="chi"`` (docs/maths.md, "Belief and ambiguity sets"): ``||w|| <= r_v + sqrt(lam_v) chi``, ``chi ~ chi(3)``,
       so ``T = (r_v^2 + 2 r_v sqrt(lam_v) m1 + lam_v m2) / alpha`` with
       ``(m1, m2) = chi3_tail_moments(eps)``; about 6 times smaller at ``eps = 0.05``.
 
@@ -73,8 +73,11 @@ class DrcbfTightBarrier(Barrier):
         margin: Added to ``d_s`` [m], ``>= 0``. Default 0.
         ambiguity: ``"per-block"`` (default) or ``"joint"``. Per-block by default: the
             joint ball mixes m with m/s, so the velocity variance inflates the position
-            term; on the note's Panda data point the joint version was infeasible at
-            most steps while per-block + chi kept 20 of 20 trials collision-free.
+            term; on a Panda scene with a sphere falling through the reach (sensor 30 Hz,
+            sigma = 0.1 m) the joint version was infeasible at most steps while per-block +
+            chi kept 20 of 20 trials collision-free. The per-block balls are a model of
+            their own, not a relaxation of the joint ball (their radii are smaller;
+            docs/maths.md, "Belief and ambiguity sets").
         tail: ``"chi"`` (default, tighter, same guarantee) or ``"markov"``.
     """
 
@@ -167,7 +170,7 @@ class DrcbfTightBarrier(Barrier):
         return ConstraintBatch(A, b, c, d)
 
     def cvar_bound(self, u: ArrayLike, geom: PairGeometry, beliefs: Sequence[Belief]) -> FloatArray:
-        """The note's upper bound on ``sup CVaR_{1-eps}[G]`` over the set, (P,) [m^2/s].
+        """The upper bound (docs/maths.md, "The tight bound") on ``sup CVaR_{1-eps}[G]`` over the set, (P,) [m^2/s].
 
         ``G_nom(u) + robustness``, computed from the formula rather than from the cone
         data; ``<= 0`` iff ``u`` satisfies the constraint.

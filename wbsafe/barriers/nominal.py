@@ -1,4 +1,4 @@
-"""Nominal CBF: the point-estimate constraint at the Kalman mean (note section 5)."""
+"""Nominal CBF: the point-estimate constraint at the Kalman mean (docs/maths.md, "The other methods")."""
 
 from __future__ import annotations
 
