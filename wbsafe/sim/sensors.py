@@ -174,16 +174,22 @@ class PositionSensor:
             y[outlier] += self.outlier_magnitude * sigma * e[outlier]
         dropped = u_drop < self.dropout_prob
         y[dropped] = np.nan
-        self._queue.append(y)
-        taken = self._queue.popleft() if len(self._queue) > self.latency else np.full((self.n, 3), np.nan)
+        out, frozen = self._deliver(k, y)
+        return SensorReading(out, True, outlier, dropped, frozen)
+
+    def _deliver(self, k: int, taken_now: FloatArray) -> tuple[FloatArray, bool]:
+        """Steps 4-5 of the module docstring for the rows taken at tick ``k`` (n, c): the
+        rows delivered now (``latency`` ticks old, or the last delivery while frozen) and
+        whether the sensor is frozen. A row with a NaN is "nothing delivered"."""
+        self._queue.append(taken_now)
+        taken = (self._queue.popleft() if len(self._queue) > self.latency
+                 else np.full(taken_now.shape, np.nan))
         frozen = self.frozen_at(k * self.control_dt)
         if frozen:
-            out = self._last.copy()
-        else:
-            out = taken
-            got = np.all(np.isfinite(taken), axis=1)
-            self._last[got] = taken[got]
-        return SensorReading(out, True, outlier, dropped, frozen)
+            return self._last.copy(), True
+        got = np.all(np.isfinite(taken), axis=1)
+        self._last[got] = taken[got]
+        return taken, False
 
 
 @dataclass(frozen=True, eq=False)
@@ -378,14 +384,6 @@ class CameraSensor(PositionSensor):
         y[dropped] = np.nan
         R = self.stated_cov(X)
         R[dropped] = np.nan
-        self._queue.append(np.concatenate([y, R.reshape(self.n, 9)], axis=1))
-        taken = self._queue.popleft() if len(self._queue) > self.latency else np.full((self.n, 12), np.nan)
-        frozen = self.frozen_at(k * self.control_dt)
-        if frozen:
-            out = self._last.copy()
-        else:
-            out = taken
-            got = np.all(np.isfinite(taken), axis=1)
-            self._last[got] = taken[got]
+        out, frozen = self._deliver(k, np.concatenate([y, R.reshape(self.n, 9)], axis=1))  # a reading and its R
         return CameraReading(out[:, :3].copy(), True, outlier, dropped, frozen, out[:, 3:].reshape(self.n, 3, 3).copy(),
                              out_of_view, occluded, scale)
