@@ -1170,3 +1170,18 @@ def test_directional_bound_changes_the_command_less_on_anisotropic_beliefs(arms:
     assert ratios.size == 200
     assert float(np.median(ratios)) < 0.8, float(np.median(ratios))
     assert float(np.mean(ratios < 1.0)) > 0.8
+
+
+def test_link_distances_are_the_pairs_surface_distances(ur3: Robot) -> None:
+    kin = ur3.kinematics(ur3.home)
+    centre = kin.b[-2] + np.array([0.0, 0.0, 0.15])
+    res = SafetyFilter(ur3, "nominal").solve(ur3.home, np.zeros(ur3.nv), [Obstacle.known(centre, 0.05)])
+    dist = res.link_distances
+    assert set(dist) == {c.link for c in ur3.capsules}
+    pairs = kin.obstacle_pairs(centre[None], np.array([0.05]))
+    for k, d in zip(pairs.capsule, pairs.distance, strict=True):
+        link = ur3.capsules[k].link
+        if math.isfinite(dist[link]):
+            assert dist[link] == pytest.approx(d, abs=1e-12)
+    assert min(dist.values()) == pytest.approx(float(pairs.distance[~ur3.capsule_fixed[pairs.capsule]].min()))
+    assert res.min_margin >= -1e-12  # a constraint margin [m^2/s], not a distance

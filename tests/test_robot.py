@@ -451,3 +451,22 @@ def test_filter_kinematics_without_compiled_tables(robot, monkeypatch):
     res = SafetyFilter(robot).solve(q, np.ones(robot.nv), obstacles)
     assert (res.status, res.solver) == (ref.status, ref.solver)
     np.testing.assert_allclose(res.u, ref.u, rtol=0, atol=1e-9)
+
+
+def test_integrate_is_q_plus_u_dt_on_the_manifold(ur3, tmp_path) -> None:
+    u = np.linspace(-1.0, 1.0, ur3.nv)
+    np.testing.assert_allclose(ur3.integrate(ur3.home, u, 0.01), ur3.home + 0.01 * u, atol=1e-15)
+    # a continuous joint (nq = 2, nv = 1): its angle advances by u dt and stays on the circle
+    box = "<collision><geometry><box size='0.05 0.05 0.2'/></geometry></collision>"
+    f = tmp_path / "spin.urdf"
+    f.write_text(
+        f"<robot name='spin'><link name='base'>{box}</link><link name='l1'>{box}</link>"
+        "<joint name='j1' type='continuous'><parent link='base'/><child link='l1'/><origin xyz='0 0 0.1'/>"
+        "<axis xyz='0 0 1'/><limit effort='1' velocity='1'/></joint></robot>"
+    )
+    spin = Robot.from_urdf(f)
+    assert (spin.nq, spin.nv) == (2, 1)
+    q = spin.integrate(spin.home, np.array([0.5]), 0.4)
+    assert q.shape == (2,) and np.hypot(*q) == pytest.approx(1.0) and np.arctan2(q[1], q[0]) == pytest.approx(0.2)
+    with pytest.raises(ShapeError, match=r"u \(joint velocities\) must have shape \(6,\)"):
+        ur3.integrate(ur3.home, np.zeros(3), 0.01)

@@ -179,6 +179,7 @@ def test_wbsafe_run_prints_a_summary(tmp_path: Path) -> None:
             "sensor.rate=25",
             "--json",
             str(out),
+            "--exit-zero",
         ],
         capture_output=True,
         text=True,
@@ -224,8 +225,9 @@ def test_wbsafe_run_step_limit_and_unset(tmp_path: Path) -> None:
     out = tmp_path / "r.json"
     argv = ["run", "paper-ur3-released", "--method", "dr-radius", "--sigma", "0.05", "--max-steps", "12",
             "--unset", "tracker.process_std", "--set", "tracker.accel_psd=0.5", "--quiet", "--json", str(out)]
-    assert main(argv) == 0
+    assert main(argv) == 1  # stuck: exit status 1
+    assert main([*argv, "--exit-zero"]) == 0
     row = json.loads(out.read_text())["row"]
     assert row["n_steps"] == 12 and row["outcome"] == "stuck"
-    assert main(["run", "paper-ur3-released", "--time-limit", "0.05", "--quiet", "--json", str(out)]) == 0
+    assert main(["run", "paper-ur3-released", "--time-limit", "0.05", "--quiet", "--json", str(out), "--exit-zero"]) == 0
     assert json.loads(out.read_text())["row"]["n_steps"] == 12  # ceil(0.05 s * 240 Hz)

@@ -534,8 +534,22 @@ class FilterResult:
 
     @property
     def min_margin(self) -> float:
-        """Smallest constraint margin over the obstacle pairs (inf without pairs)."""
+        """Smallest constraint margin over the obstacle pairs, in the units of ``G``
+        [m^2/s] (not a distance: see :attr:`link_distances`); 0 at an active constraint,
+        inf without pairs."""
         return float(np.min(self.pair_margin)) if self.pair_margin.size else math.inf
+
+    @functools.cached_property
+    def link_distances(self) -> dict[str, float]:
+        """Link name -> smallest surface distance [m] between its capsule and an obstacle
+        sphere at its belief mean, over the pairs the filter considered (within its
+        influence distance); inf for a link without such a pair."""
+        out = dict.fromkeys(self.problem.capsule_links, math.inf)
+        p = self.pairs
+        for k, d in zip(p.capsule.tolist(), p.distance.tolist(), strict=True):
+            link = self.problem.capsule_links[k]
+            out[link] = min(out[link], d)
+        return out
 
 
 class SafetyFilter:

@@ -557,6 +557,14 @@ class Robot:
         pin.forwardKinematics(self.model, self.data, qv)
         return pin.updateFramePlacement(self.model, self.data, fid).copy()
 
+    def integrate(self, q: Any, u: Any, dt: float) -> FloatArray:
+        """The configuration reached from ``q`` (nq,) by the joint velocities ``u`` (nv,) [rad/s
+        or m/s] held for ``dt`` [s]: ``q + u dt`` on the configuration manifold (Pinocchio's
+        ``integrate``, right for continuous joints too, where nq != nv)."""
+        qv = self.check_q(q)
+        uv = as_vector(u, self.nv, "u (joint velocities)")
+        return np.asarray(pin.integrate(self.model, qv, uv * float(dt)), dtype=float)
+
     def random_configuration(self, rng: np.random.Generator) -> FloatArray:
         """A uniformly random configuration within the joint limits (angles clipped to ±pi).
 

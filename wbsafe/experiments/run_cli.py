@@ -17,7 +17,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p = subparsers.add_parser(
         "run",
         help="run one trial of a scenario and print its outcome",
-        description="Run one trial of a scenario (a shipped name or a .toml path) and print an outcome summary.",
+        description="Run one trial of a scenario (a shipped name or a .toml path) and print an outcome summary. "
+        "Exit status: 0 on success, 1 on collision or stuck (unless --exit-zero), 2 on a bad input.",
     )
     p.add_argument(
         "scenario",
@@ -58,6 +59,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--json", type=Path, help="write the result (row and time series) as JSON")
     p.add_argument("--png", type=Path, help="write a plot of the per-link distances")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--exit-zero", action="store_true",
+                   help="exit 0 whatever the outcome (default: 0 on success, 1 on collision or stuck)")
     p.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
     p.set_defaults(func=_cmd_run)
 
@@ -130,4 +133,4 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"wrote {args.png}")
     if args.rrd is not None:
         print(f"wrote {args.rrd}")
-    return 0
+    return 0 if args.exit_zero or result.outcome == "success" else 1
