@@ -229,5 +229,6 @@ def test_wbsafe_run_step_limit_and_unset(tmp_path: Path) -> None:
     assert main([*argv, "--exit-zero"]) == 0
     row = json.loads(out.read_text())["row"]
     assert row["n_steps"] == 12 and row["outcome"] == "stuck"
-    assert main(["run", "paper-ur3-released", "--time-limit", "0.05", "--quiet", "--json", str(out), "--exit-zero"]) == 0
+    argv = ["run", "paper-ur3-released", "--time-limit", "0.05", "--quiet", "--json", str(out), "--exit-zero"]
+    assert main(argv) == 0
     assert json.loads(out.read_text())["row"]["n_steps"] == 12  # ceil(0.05 s * 240 Hz)
