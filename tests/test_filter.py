@@ -868,6 +868,10 @@ def test_compiled_step_parameters_are_fixed(ur3: Robot) -> None:
     assert f.influence_distance == 0.2
     with pytest.raises(ParameterError, match="robot is fixed"):
         f.robot = ur3
+    with pytest.raises(ParameterError, match=r"SafetyFilter\.alpha is fixed at construction; make a new SafetyFilter"):
+        f.alpha = 50.0  # the barrier holds it: an assignment here would be silently ignored
+    with pytest.raises(ParameterError, match="method is fixed"):
+        f.method = "nominal"
     f.blend_steps = 3  # read at every step: may change
     assert f.blend_steps == 3
 

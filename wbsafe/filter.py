@@ -710,9 +710,9 @@ class SafetyFilter:
             self.limit_alpha,
         )
 
-    #: parameters copied into the compiled step's tables at construction
-    _FIXED = frozenset({"robot", "geometry", "influence_distance", "self_collision", "self_alpha", "self_margin",
-                        "self_influence_distance", "limit_alpha"})
+    #: parameters copied into the compiled step's tables or the barrier at construction
+    _FIXED = frozenset({"robot", "geometry", "method", "alpha", "barrier", "kappa_auto", "influence_distance",
+                        "self_collision", "self_alpha", "self_margin", "self_influence_distance", "limit_alpha"})
 
     def __setattr__(self, name: str, value: Any) -> None:
         if name in self._FIXED and "_step_tables" in self.__dict__:
