@@ -181,7 +181,7 @@ def test_tune_picks_the_least_cautious_collision_free_value_and_judges_on_held_o
     fm = choices[0]
     assert fm.passed and fm.params == {"margin": 0.04}
     tried = [t[0] for t in fm.tried]
-    assert tried == list(DEFAULT_GRIDS["fixed-margin"][1][: tried.index(0.04) + 1])
+    assert tried == list(DEFAULT_GRIDS["fixed-margin"][: tried.index({"margin": 0.04}) + 1])
     assert all(t[2] >= 1 for t in fm.tried[:-1]) and fm.tried[-1][2] == 0
     assert choices[1].params == {"kappa": "auto"} and choices[1].tried == []
     assert [r["label"] for r in table] == ["fixed-margin", "drcbf-dir:kappa=auto", "none (unfiltered)", "oracle"]

@@ -1,7 +1,8 @@
 """``wbsafe tune``: a fair comparison of safety methods, each at its best caution.
 
-For every method, its one caution knob (``fixed-margin``: ``margin``; ``dr-radius``:
-``kappa``; the DR methods: ``kappa``; ``kappa=auto`` counts as no knob) is chosen on
+For every method, its caution (``fixed-margin``: ``margin``; ``dr-radius``: ``kappa``; the
+DR methods: ``eps`` at ``kappa = 0``, then ``kappa``; ``kappa=auto`` counts as no knob) is
+chosen on
 *training* seeds as the least cautious value of an ordered grid whose collision rate has an
 upper 95 % Wilson bound of at most ``max_collision`` (default 2 %); then every method runs
 with its chosen knob on *held-out* seeds of the same scenario distribution, beside the
@@ -38,23 +39,30 @@ from wbsafe.experiments.sweep import SweepSpec, Task, read_rows, run_sweep, run_
 
 __all__ = ["DEFAULT_GRIDS", "MethodChoice", "register", "tune"]
 
-#: Ordered knob grids, least cautious first: ``method -> (knob, values)``.
-DEFAULT_GRIDS: dict[str, tuple[str, tuple[Any, ...]]] = {
-    "fixed-margin": ("margin", (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.12, 0.15, 0.2)),
-    "dr-radius": ("kappa", (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)),
-    "drcbf": ("kappa", (0.0, 0.1, 0.25, 0.5, 1.0, 1.5, 2.0)),
-    "drcbf-tight": ("kappa", (0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0)),
-    "drcbf-dir": ("kappa", (0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0)),
+def _dr_grid(kappas: tuple[float, ...]) -> tuple[dict[str, Any], ...]:
+    """A DR method's caution, least first: the chance constraint (``kappa = 0``) at risk
+    levels 0.5 down to 0.05, then growing ``kappa`` at ``eps = 0.05``."""
+    return (*({"kappa": 0.0, "eps": e} for e in (0.5, 0.3, 0.2, 0.1)),
+            *({"kappa": k, "eps": 0.05} for k in kappas))
+
+
+#: Ordered caution grids, least cautious first: ``method -> parameter sets``.
+DEFAULT_GRIDS: dict[str, tuple[dict[str, Any], ...]] = {
+    "fixed-margin": tuple({"margin": m} for m in (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.12,
+                                                   0.15, 0.2, 0.25)),
+    # dr-radius's knob is its whole inflation: no fixed margin beside it
+    "dr-radius": tuple({"margin": 0.0, "kappa": k} for k in (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)),
+    "drcbf": _dr_grid((0.0, 0.1, 0.25, 0.5, 1.0, 1.5, 2.0)),
+    "drcbf-tight": _dr_grid((0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0)),
+    "drcbf-dir": _dr_grid((0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0)),
 }
-#: Parameters fixed for a method's knob search (dr-radius's knob is its whole inflation).
-FIXED_PARAMS: dict[str, dict[str, Any]] = {"dr-radius": {"margin": 0.0}}
 ORACLE_MARGIN = 0.01
 
 
 @dataclass(frozen=True)
 class MethodChoice:
     """A method's training result: its label, method, the chosen parameters, and per
-    tried value ``(value, trials, collisions, median time to goal)``."""
+    tried parameter set ``(parameters, trials, collisions, median time to goal)``."""
 
     label: str
     method: str
@@ -133,12 +141,10 @@ def tune(
         if fixed or method not in DEFAULT_GRIDS:
             choices.append(MethodChoice(label, method, fixed, [], True))
             continue
-        knob, grid = DEFAULT_GRIDS[method]
-        extra = FIXED_PARAMS.get(method, {})
+        grid = DEFAULT_GRIDS[method]
         tried: list[tuple[Any, int, int, float]] = []
         chosen: dict[str, Any] | None = None
-        for value in grid:
-            params = {**extra, knob: value}
+        for params in grid:
             spec = SweepSpec(scenario, (method,), (sigma,), train_trials, {k: (v,) for k, v in params.items()},
                              overrides=ov, seed_key=train_key)
             while True:
@@ -148,14 +154,14 @@ def tune(
                     break
                 run_sweep(spec, out / "train", workers=workers, progress=progress, max_tasks=chunk, fn=fn)
             n, k = len(rows), sum(r["outcome"] == "collision" for r in rows)
-            tried.append((value, n, k, _median_ttg(rows)))
+            tried.append((params, n, k, _median_ttg(rows)))
             if progress:
-                print(f"[tune] {method} {knob}={value}: {k} collisions in {n} training trials", flush=True)
+                print(f"[tune] {method} {params}: {k} collisions in {n} training trials", flush=True)
             if n >= train_trials and wilson_interval(k, n)[1] <= max_collision:
                 chosen = params
                 break
         passed = chosen is not None
-        choices.append(MethodChoice(label, method, chosen or {**extra, knob: grid[-1]}, tried, passed))
+        choices.append(MethodChoice(label, method, chosen or dict(grid[-1]), tried, passed))
     # held-out: the chosen knobs, the unfiltered nominal controller, and the oracle
     runs = [(c.label, c.method, c.params, ov) for c in choices]
     runs += [("none (unfiltered)", "none", {}, ov),
