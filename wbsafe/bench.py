@@ -333,7 +333,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``wbsafe bench`` to the CLI."""
-    p = sub.add_parser("bench", help="per-step latency of every method, with mink's collision IK beside it")
+    p = sub.add_parser(
+        "bench",
+        help="per-step latency of every method, with mink's collision IK beside it",
+        description="Time SafetyFilter.solve on seeded scenes (robot x sphere count x method): median and p99 "
+        "of the whole step [µs] and of its parts (kinematics, geometry, assembly, solve), the share of steps with "
+        "an active constraint, and mink's solve_ik with its CollisionAvoidanceLimit on the same scene, "
+        "interleaved step by step so that both meet the same machine noise.",
+    )
     p.add_argument("--robots", default="panda,ur3", help="comma-separated robot names (default: panda,ur3)")
     p.add_argument("--obstacles", default="1,4,7", help="comma-separated sphere counts (default: 1,4,7)")
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated methods (default: all)")

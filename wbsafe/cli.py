@@ -54,9 +54,11 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``wbsafe`` command."""
     parser = argparse.ArgumentParser(prog="wbsafe", description="Distributionally robust whole-body safety filter")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("robots", help="list the shipped robot specs")
+    p = sub.add_parser("robots", help="list the shipped robot specs", description="List the shipped robot specs.")
     p.set_defaults(func=_cmd_robots)
-    p = sub.add_parser("inspect", help="capsule table and distances of a robot at its home pose")
+    p = sub.add_parser("inspect", help="capsule table and distances of a robot at its home pose",
+                       description="Capsule table (link, fit, radius [m], length [m], volume ratio to the hull) "
+                       "and capsule / true distances to a probe sphere at the home pose.")
     p.add_argument("robot", nargs="?", default="panda", help="robot name or spec file (default: panda)")
     p.set_defaults(func=_cmd_inspect)
     for module_name in _COMMAND_MODULES:

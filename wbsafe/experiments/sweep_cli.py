@@ -156,7 +156,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     c.add_argument("a", help="cell A as DIR:METHOD[:k=v,...], e.g. out/sw:dr-radius:geometry=link-points")
     c.add_argument("b", help="cell B, same form")
     c.set_defaults(func=_cmd_compare)
-    p = sub.add_parser("sweep", help="Monte Carlo study: every method x sigma x parameter cell, many trials each")
+    p = sub.add_parser(
+        "sweep",
+        help="Monte Carlo study: every method x sigma x parameter cell, many trials each",
+        description="Run every (method, sigma, parameter set) cell for --trials seeded trials into --out "
+        "(rows.jsonl, resumable), on local processes or Ray, then write summary.md/json with 95%% Wilson "
+        "intervals and plots. Trial i of every cell meets the same obstacle and noise streams (seeds from the "
+        "scenario's name or seed_key, the sigma and i).",
+    )
     p.add_argument("--scenario", default="panda-crossing", help="scenario name or file (default: panda-crossing)")
     p.add_argument(
         "--methods",
