@@ -470,3 +470,18 @@ def test_integrate_is_q_plus_u_dt_on_the_manifold(ur3, tmp_path) -> None:
     assert q.shape == (2,) and np.hypot(*q) == pytest.approx(1.0) and np.arctan2(q[1], q[0]) == pytest.approx(0.2)
     with pytest.raises(ShapeError, match=r"u \(joint velocities\) must have shape \(6,\)"):
         ur3.integrate(ur3.home, np.zeros(3), 0.01)
+
+
+def test_wbsafe_inspect_takes_a_urdf(tmp_path, capsys) -> None:
+    from wbsafe.cli import main
+
+    box = "<collision><geometry><box size='0.05 0.05 0.2'/></geometry></collision>"
+    f = tmp_path / "arm.urdf"
+    f.write_text(
+        f"<robot name='arm'><link name='base'>{box}</link><link name='l1'>{box}</link>"
+        "<joint name='j1' type='revolute'><parent link='base'/><child link='l1'/><origin xyz='0 0 0.3'/>"
+        "<axis xyz='0 1 0'/><limit lower='-2' upper='2' effort='1' velocity='1'/></joint></robot>"
+    )
+    assert main(["inspect", str(f)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("arm: nq=1 nv=1") and "l1" in out

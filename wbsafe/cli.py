@@ -26,7 +26,7 @@ def _cmd_robots(args: argparse.Namespace) -> int:
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from wbsafe.robot import Robot
 
-    robot = Robot.load(args.robot)
+    robot = Robot.from_urdf(args.robot) if str(args.robot).endswith(".urdf") else Robot.load(args.robot)
     print(robot.describe())
     st = robot.kinematics(robot.home)
     ee = st.ee_placement().translation
@@ -59,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", help="capsule table and distances of a robot at its home pose",
                        description="Capsule table (link, fit, radius [m], length [m], volume ratio to the hull) "
                        "and capsule / true distances to a probe sphere at the home pose.")
-    p.add_argument("robot", nargs="?", default="panda", help="robot name or spec file (default: panda)")
+    p.add_argument("robot", nargs="?", default="panda",
+                   help="robot name, spec file (.toml) or URDF file (.urdf) (default: panda)")
     p.set_defaults(func=_cmd_inspect)
     for module_name in _COMMAND_MODULES:
         try:
