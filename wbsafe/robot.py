@@ -726,7 +726,8 @@ class KinematicState:
         pin.computeJointJacobians(model, data, q)
         fk = robot._fk_tables
         oMi = joint_placements(q, *fk) if fk is not None else np.array(data.oMi)
-        return np.array(data.J), oMi
+        # reshape: eigenpy returns a 6x1 Jacobian (a one-joint robot) as a vector
+        return np.array(data.J).reshape(6, model.nv), oMi
 
     @staticmethod
     def joints_compiled(robot: Robot, q: FloatArray) -> tuple[FloatArray, FloatArray]:
