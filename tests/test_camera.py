@@ -33,9 +33,13 @@ def test_noise_is_anisotropic_and_grows_with_range():
         # depth (x) std = 4 * 0.01 * range^2, lateral (y, z) = 0.01 * range
         assert std[0] == pytest.approx(0.04 * rng_m**2, rel=0.06)
         assert std[1] == pytest.approx(0.01 * rng_m, rel=0.06) and std[2] == pytest.approx(0.01 * rng_m, rel=0.06)
-        R = _readings(cam, X, 1)[0].R[0]
-        np.testing.assert_allclose(R, np.diag([(0.04 * rng_m**2) ** 2, (0.01 * rng_m) ** 2, (0.01 * rng_m) ** 2]),
-                                   rtol=1e-12, atol=1e-15)
+        r0 = _readings(cam, X, 1)[0]
+        R = r0.R[0]
+        np.testing.assert_allclose(R, cam.stated_cov(r0.y)[0], rtol=1e-12)  # stated at the measured point
+        # ... which is the model at the true point up to the reading's own error
+        np.testing.assert_allclose(np.sqrt(np.diag(R)), [0.04 * rng_m**2, 0.01 * rng_m, 0.01 * rng_m], rtol=0.3)
+        np.testing.assert_allclose(cam.stated_cov(X)[0], np.diag([(0.04 * rng_m**2) ** 2, (0.01 * rng_m) ** 2,
+                                                                 (0.01 * rng_m) ** 2]), rtol=1e-12, atol=1e-15)
         assert np.all(np.abs(ys.mean(axis=0) - X[0]) <= 5 * std / np.sqrt(len(ys)))  # unbiased
 
 
@@ -68,7 +72,8 @@ def test_obstacle_scales_and_bursts_are_not_in_the_stated_covariance():
     assert 0.15 < burst.mean() < 0.5  # in a burst about p / (p + exit) of the ticks
     assert np.allclose(scales[burst], 3.0 * np.broadcast_to(base, scales.shape)[burst])
     R = np.array([r.R[0] for r in rs])
-    np.testing.assert_allclose(R, np.broadcast_to(R[0], R.shape))  # the stated covariance ignores both
+    stated = np.array([cam.stated_cov(r.y)[0] for r in rs])
+    np.testing.assert_allclose(R, stated, rtol=1e-12)  # the range model at the reading, without scale or burst
 
 
 def test_camera_parameter_errors():
@@ -125,7 +130,17 @@ def test_kappa_auto_scales_each_covariance_by_its_calibration(ur3):
         ra, rf = auto.solve(q, u_nom, [ob]), fixed.solve(q, u_nom, [scaled])
         np.testing.assert_allclose(ra.u, rf.u, atol=1e-10)
     assert auto.params["kappa"] == "auto" and auto.barrier.kappa == AUTO_KAPPA
-    with pytest.raises(ParameterError, match="kappa='auto' needs a method with a risk level"):
-        SafetyFilter(ur3, "dr-radius", kappa="auto")
+    rr = SafetyFilter(ur3, "dr-radius", kappa="auto")  # no eps: ignored, like any unused parameter
+    assert not rr.kappa_auto and rr.barrier.kappa == 1.2
     with pytest.raises(ParameterError, match="kappa must be a number >= 0 or 'auto'"):
         SafetyFilter(ur3, "drcbf-dir", kappa="big")
+
+
+def test_gated_readings_count_as_evidence_of_over_confidence():
+    """A gate rejects the true readings of an over-confident tracker; their (capped) NIS still
+    raises the calibration, so it does not stay near 1 exactly when it should not."""
+    t = ObstacleTracker(0.02, 0.01, accel_psd=0.01, gate_prob=0.99, reinit_after=None)
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        b = t.update(np.array([0.5, 0.2, 0.3]) + rng.normal(scale=0.05, size=3))  # 5x the stated std
+    assert b.calibration > 3.0

@@ -176,6 +176,9 @@ def test_tracker_init_options() -> None:
     gain = 1.0 / (1.0 + 0.02**2)  # prior N(0, 1) fused with the reading
     np.testing.assert_allclose(bp.position, gain * np.array([1.0, 2.0, 3.0]))
     np.testing.assert_allclose(np.diag(bp.cov_pos), [gain * 0.02**2] * 3)
+    # without init_pos_std a prior at the origin gets 1 m (an R-sized prior would halve the reading)
+    default_prior = ObstacleTracker(0.1, 0.02, init="prior").update([1.0, 2.0, 3.0])
+    np.testing.assert_allclose(default_prior.position, gain * np.array([1.0, 2.0, 3.0]))
     with pytest.raises(ParameterError, match=r"predict must be one of \['every-step', 'on-reading'\]"):
         ObstacleTracker(0.1, 0.02, predict="sometimes")
     with pytest.raises(ParameterError, match="init must be one of"):

@@ -872,6 +872,10 @@ def test_compiled_step_parameters_are_fixed(ur3: Robot) -> None:
         f.alpha = 50.0  # the barrier holds it: an assignment here would be silently ignored
     with pytest.raises(ParameterError, match="method is fixed"):
         f.method = "nominal"
+    with pytest.raises(ParameterError, match="ambiguity given both as keyword and in barrier_options"):
+        SafetyFilter(ur3, ambiguity="joint", barrier_options={"ambiguity": "per-block"})
+    with pytest.raises(ParameterError, match="points must be a list of link names"):
+        SafetyFilter(ur3, geometry="link-points", points="wrist_1_link")  # type: ignore[arg-type]
     f.blend_steps = 3  # read at every step: may change
     assert f.blend_steps == 3
 

@@ -208,6 +208,10 @@ def white_noise_acceleration_Q(dt: float, accel_std: float) -> NDArray[np.float6
     return np.kron(block, np.eye(3)).astype(np.float64, copy=False)
 
 
+#: Innovations before the calibration may fall below 1.
+_CALIBRATION_MIN_SHRINK = 5
+
+
 @functools.lru_cache(maxsize=64)
 def _chi2_lower(dof: int) -> float:
     """The 5 % quantile of chi-square with ``dof`` degrees of freedom."""
@@ -276,7 +280,7 @@ class ObstacleTracker:
             (:data:`DEFAULT_ACCEL_PSD`) when none of ``accel_std``, ``Q``, ``accel_psd`` is
             given; at most one may be.
         init_pos_std: Position standard deviation of the initial belief [m], ``> 0``
-            (default: ``meas_std``, i.e. the position block is ``R``).
+            (default: the first reading's ``R`` with ``init="reading"``, 1 m with ``init="prior"``).
         init: ``"reading"`` (default): the first reading ``y`` sets the belief
             ``N((y, 0), diag(init_pos_std^2 I, init_vel_std^2 I))``. ``"prior"``: the track
             starts from the prior ``N(0, diag(init_pos_std^2 I, init_vel_std^2 I))`` (mean at
@@ -311,8 +315,7 @@ class ObstacleTracker:
         calibration_window: int = 20,
     ) -> None:
         self._dt = _check_positive("dt", dt, "s")
-        if isinstance(calibration_window, bool) or int(calibration_window) != calibration_window \
-                or calibration_window < 1:
+        if not isinstance(calibration_window, int) or isinstance(calibration_window, bool) or calibration_window < 1:
             raise ParameterError(f"calibration_window must be an integer >= 1; got {calibration_window!r}")
         self._nis_window: collections.deque[float] = collections.deque(maxlen=int(calibration_window))
         if predict not in PREDICT_MODES:
@@ -446,11 +449,16 @@ class ObstacleTracker:
         """Upper 95% confidence bound on the scale ``c`` of the innovation covariance from the
         recent normalised innovations: if the innovations are ``N(0, c S)``, their NIS sum
         over ``n`` readings is ``c chi2(3 n)``, so ``c <= sum / chi2.ppf(0.05, 3 n)`` with 95 %
-        confidence. 1 before any innovation; clipped to [0.25, 100]."""
+        confidence. 1 before any innovation; clipped to [0.25, 100], and to at least 1 with
+        fewer than 5 innovations. Readings the gate rejects count too, with their NIS capped
+        at the gate (an over-confident tracker gates true readings: they are evidence). The
+        window belongs to the sensor and the model, not the track: a restart keeps it."""
         n = len(self._nis_window)
         if n == 0:
             return 1.0
-        return float(min(max(sum(self._nis_window) / _chi2_lower(3 * n), 0.25), 100.0))
+        c = sum(self._nis_window) / _chi2_lower(3 * n)
+        # shrink below 1 only on some evidence: one small innovation is not a reason
+        return float(min(max(c, 0.25 if n >= _CALIBRATION_MIN_SHRINK else 1.0), 100.0))
 
     def _initialise(self, z: NDArray[np.float64], R3: NDArray[np.float64]) -> None:
         """Belief ``N((z, 0), P0)``, or with ``init="prior"`` the prior ``N(0, P0)`` updated
@@ -458,7 +466,10 @@ class ObstacleTracker:
         reading's ``R`` when ``init_pos_std`` is not given."""
         x0 = np.zeros((6, 1))
         p0 = np.zeros((6, 6))
-        p0[:3, :3] = R3 if self._init_pos_std is None else self._init_pos_std**2 * np.eye(3)
+        if self._init_pos_std is not None:
+            p0[:3, :3] = self._init_pos_std**2 * np.eye(3)
+        else:  # a reading's own R; a prior at the origin gets 1 m, not R (which would halve the reading)
+            p0[:3, :3] = np.eye(3) if self._init_prior else R3
         p0[3:, 3:] = self._init_vel_std**2 * np.eye(3)
         if not self._init_prior:
             x0[:3, 0] = z
@@ -481,7 +492,8 @@ class ObstacleTracker:
         self._kf.predict(F=F, Q=Q)
 
     def predict(self) -> Belief:
-        """Advance one step without a measurement (same as ``update(None)``)."""
+        """One step without a measurement (same as ``update(None)``): a prediction over
+        ``dt``, or with ``predict="on-reading"`` the belief held (status ``held``)."""
         return self.update(None)
 
     def update(self, y: ArrayLike | None, R: ArrayLike | None = None) -> Belief:
@@ -550,6 +562,7 @@ class ObstacleTracker:
                 self.last_nis = nis
                 if nis > self._gate:
                     status = TrackStatus.REJECTED_OUTLIER
+                    self._nis_window.append(self._gate)
                     self._rejections += 1
                     if self._reinit_after is not None and self._rejections >= self._reinit_after:
                         self._initialise(z, R3)  # the belief is what is wrong: start again from z

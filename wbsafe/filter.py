@@ -566,7 +566,8 @@ class SafetyFilter:
             the chance-constrained DR methods (``drcbf``, ``drcbf-tight``, ``drcbf-dir``):
             each obstacle's covariance is scaled by its belief's ``calibration`` (the
             tracker's recent normalised innovations) and ``kappa`` is :data:`AUTO_KAPPA`
-            (``docs/maths.md``, "Calibrated ambiguity").
+            (``docs/maths.md``, "Calibrated ambiguity"); an :class:`Obstacle` made by hand has
+            calibration 1 unless its belief says otherwise. Ignored by methods without ``eps``.
         margin: extra distance [m] of the obstacle constraints (default: the method's own).
         influence_distance: obstacle pairs farther than this [m] (surface distance to the
             mean position) are left out (default 0.3).
@@ -641,6 +642,8 @@ class SafetyFilter:
             raise ParameterError(f"unknown method {method!r}; expected one of {sorted(BARRIERS)}")
         if geometry not in GEOMETRIES:
             raise ParameterError(f"SafetyFilter: geometry must be one of {list(GEOMETRIES)}; got {geometry!r}")
+        if isinstance(points, str):
+            raise ParameterError(f"SafetyFilter: points must be a list of link names; got the string {points!r}")
         if geometry == "link-points":
             if not points:
                 raise ParameterError("SafetyFilter: geometry='link-points' needs points=[link names]")
@@ -653,10 +656,10 @@ class SafetyFilter:
         if self.kappa_auto:
             if kappa != "auto":
                 raise ParameterError(f"SafetyFilter: kappa must be a number >= 0 or 'auto'; got {kappa!r}")
-            if method not in AUTO_KAPPA_METHODS:
-                raise ParameterError(f"SafetyFilter: kappa='auto' needs a method with a risk level eps "
-                                     f"({', '.join(AUTO_KAPPA_METHODS)}); got {method!r}")
-            kappa = AUTO_KAPPA
+            if method in AUTO_KAPPA_METHODS:
+                kappa = AUTO_KAPPA
+            else:  # like any parameter a method does not use (one set can be swept over every method)
+                self.kappa_auto, kappa = False, None
         given = {"alpha": alpha, "eps": eps, "kappa": kappa, "margin": margin, "ambiguity": ambiguity, "tail": tail}
         # what is not given takes the barrier's own default (DEFAULTS lists the common ones)
         params: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
@@ -727,6 +730,9 @@ class SafetyFilter:
         import inspect
 
         cls = BARRIERS[method]
+        both = sorted(set(common) & set(options))
+        if both:
+            raise ParameterError(f"SafetyFilter: {', '.join(both)} given both as keyword and in barrier_options")
         accepted = set(inspect.signature(cls.__init__).parameters) - {"self"}
         return make_barrier(method, **{k: v for k, v in common.items() if k in accepted}, **options)
 

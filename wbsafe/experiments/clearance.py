@@ -174,11 +174,13 @@ def goal_clearance(
 def steady_safety_radius(scenario: Scenario, method: str, sigma: float, params: dict[str, object] | None = None,
                          obstacle: int = 0) -> float:
     """The safety radius [m] about an obstacle's centre that ``method`` keeps, beyond the
-    link's surface, at the end of a trial of the scenario's length with a still obstacle
-    seen at the sensor rate with noise ``sigma`` (the tracker's covariance does not depend
-    on the readings, so this is the belief every trial ends with)."""
+    link's surface, at the end of a trial of the scenario's length with a still obstacle at
+    its nominal centre, seen at the sensor rate with noise ``sigma`` (the scenario's tracker,
+    its ``meas_std``, and a camera's stated covariance there; the tracker's covariance does
+    not depend on the readings, so this is the belief every such trial ends with)."""
     from wbsafe.estimation import ObstacleTracker
     from wbsafe.filter import SafetyFilter
+    from wbsafe.sim.sensors import CameraSensor
 
     robot = scenario.load_robot()
     sf = SafetyFilter(robot, method=method, **{**scenario.filter.kwargs(), **dict(params or {})})  # type: ignore[arg-type]
@@ -187,15 +189,19 @@ def steady_safety_radius(scenario: Scenario, method: str, sigma: float, params: 
         from wbsafe.estimation import Belief
 
         return sf.barrier.effective_radius(rho, Belief(np.zeros(6), np.zeros((6, 6))))
-    tracker = ObstacleTracker(scenario.dt, sigma, **scenario.tracker.tracker_kwargs())
+    meas_std = sigma if scenario.tracker.meas_std is None else scenario.tracker.meas_std
+    tracker = ObstacleTracker(scenario.dt, meas_std, **scenario.tracker.tracker_kwargs())
+    sensor = scenario.sensor.make_sensor(1, scenario.dt, sigma)
+    centre = obstacle_centres(scenario)[obstacle]
+    R = sensor.stated_cov(centre[None])[0] if isinstance(sensor, CameraSensor) else None
     rng = np.random.default_rng(0)
     period = max(1, round(scenario.control_rate / scenario.sensor.rate))
     belief = None
     for k in range(scenario.n_steps):
-        y = rng.normal(scale=sigma, size=3) if k % period == 0 else None
+        y = centre + rng.normal(scale=sigma, size=3) if k % period == 0 else None
         if y is None and belief is None:
             continue
-        belief = tracker.update(y)
+        belief = tracker.update(y, None if y is None else R)
     assert belief is not None
     return sf.barrier.effective_radius(rho, belief)
 

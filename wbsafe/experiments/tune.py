@@ -147,11 +147,14 @@ def tune(
         for params in grid:
             spec = SweepSpec(scenario, (method,), (sigma,), train_trials, {k: (v,) for k, v in params.items()},
                              overrides=ov, seed_key=train_key)
+            last = -1
             while True:
                 rows = _cell(read_rows(out / "train"), method, params) if (out / "train").exists() else []
                 k = sum(r["outcome"] == "collision" for r in rows)
-                if len(rows) >= train_trials or not _can_still_pass(k, train_trials, max_collision):
+                if len(rows) >= train_trials or not _can_still_pass(k, train_trials, max_collision) \
+                        or len(rows) == last:  # no new row: nothing left to run for this cell
                     break
+                last = len(rows)
                 run_sweep(spec, out / "train", workers=workers, progress=progress, max_tasks=chunk, fn=fn)
             n, k = len(rows), sum(r["outcome"] == "collision" for r in rows)
             tried.append((params, n, k, _median_ttg(rows)))

@@ -230,8 +230,8 @@ class CameraSensor(PositionSensor):
     burst factor, ``burst_factor`` while a burst lasts (motion blur, glare): a burst starts
     at a tick with probability ``burst_prob`` and ends with probability ``period /
     burst_duration``. The reading's stated covariance ``R = sigma_lat0^2 (I - d d^T) +
-    sigma_dep0^2 d d^T`` uses the range model without ``s_j`` and ``b_j``, as a camera
-    driver would report it.
+    sigma_dep0^2 d d^T`` uses the range model at the measured point, without ``s_j`` and
+    ``b_j``, as a camera driver would report it.
 
     A reading is lost when the centre is outside the field of view ``fov`` (horizontal,
     vertical [deg]) of a camera at ``position`` looking at ``target`` (image up along +z
@@ -381,8 +381,8 @@ class CameraSensor(PositionSensor):
         out_of_view = ~self.visible(X)
         occluded = self.blocked(X, capsules) & ~out_of_view
         dropped = (u_drop < self.dropout_prob) | out_of_view | occluded
+        R = self.stated_cov(y)  # from what the camera measured: it does not know the true range
         y[dropped] = np.nan
-        R = self.stated_cov(X)
         R[dropped] = np.nan
         out, frozen = self._deliver(k, np.concatenate([y, R.reshape(self.n, 9)], axis=1))  # a reading and its R
         return CameraReading(out[:, :3].copy(), True, outlier, dropped, frozen, out[:, 3:].reshape(self.n, 3, 3).copy(),
