@@ -629,12 +629,13 @@ def test_infeasible_scenes_give_a_bounded_command(arms: dict[str, Robot], name: 
         # kappa sqrt(tr Sigma_xx) and the 0.05 m relax margin), linear methods their own rows
         r = own_residuals(fp, res.u)
         rows = filt.relaxation_rows(fp)
-        if method in ("drcbf", "drcbf-tight"):
+        if method in CONE_METHODS:
             assert rows.m == 0 and len(rows) == P
+            kappa = filt.barrier.kappa  # type: ignore[attr-defined]
             for i in range(P):
                 o = fp.pairs.obstacle[i]
                 delta = fp.pairs.p[i] - fp.means[o, :3]
-                ds = fp.pairs.d_s[i] + 0.05 + 1.2 * np.sqrt(np.trace(fp.covs[o, :3, :3]))
+                ds = fp.pairs.d_s[i] + 0.05 + kappa * np.sqrt(np.trace(fp.covs[o, :3, :3]))
                 c_ref = 2.0 * fp.pairs.J[i].T @ delta
                 d_ref = -2.0 * delta @ fp.means[o, 3:] + 10.0 * (delta @ delta - ds**2)
                 np.testing.assert_allclose(rows.c[i], c_ref, atol=1e-9)
