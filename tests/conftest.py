@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
+
 import numpy as np
 import pytest
 
 from wbsafe.robot import Robot
 from wbsafe.robot_spec import example_robot_data_share
+
+# capsule fits cached in a folder of this test run, not in the user's cache
+os.environ.setdefault("WBSAFE_CACHE_DIR", tempfile.mkdtemp(prefix="wbsafe-test-cache-"))
 
 SHIPPED = ["panda", "ur3", "ur5"]
 

@@ -155,8 +155,17 @@ def _urdf_link_coms(path: Path) -> dict[str, tuple[float, float, float]]:
 
 @functools.lru_cache(maxsize=64)
 def _fit_cached(link: str, points_bytes: bytes, shape: tuple[int, int]) -> Capsule:
+    """The capsule fitted to the points, from memory, the disk cache (:mod:`wbsafe.fit_cache`)
+    or a fresh fit (then stored)."""
+    from wbsafe.fit_cache import cached_fit_key, load_capsule, store_capsule
+
     pts = np.frombuffer(points_bytes, dtype=float).reshape(shape)
-    return fit_link_capsule(link, LinkGeometry(pts, None, pts))
+    key = cached_fit_key(link, pts)
+    cap = load_capsule(key, link)
+    if cap is None:
+        cap = fit_link_capsule(link, LinkGeometry(pts, None, pts))
+        store_capsule(key, cap)
+    return cap
 
 
 @dataclass(frozen=True)

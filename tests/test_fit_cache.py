@@ -1,0 +1,61 @@
+"""The on-disk cache of capsule fits (wbsafe.fit_cache)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import wbsafe.robot as robot_module
+from wbsafe.fit_cache import cache_dir, cached_fit_key
+from wbsafe.robot import Robot
+from wbsafe.robot_spec import read_robot_spec
+
+
+def _fresh(name: str) -> Robot:
+    robot_module._fit_cached.cache_clear()  # the in-memory layer: only the disk is left
+    return Robot.from_spec(read_robot_spec(name))
+
+
+def test_second_build_reads_the_fits_from_disk(tmp_path, monkeypatch):
+    monkeypatch.setenv("WBSAFE_CACHE_DIR", str(tmp_path))
+    assert cache_dir() == tmp_path
+    first = _fresh("ur3")
+    entries = sorted((tmp_path / "capsules").glob("*.json"))
+    n_fitted = sum(f.source == "fit" for f in first.capsule_fits)
+    assert n_fitted > 0 and len(entries) == n_fitted
+
+    def no_fit(*_a, **_k):
+        raise AssertionError("refitted although the cache holds the fit")
+
+    monkeypatch.setattr(robot_module, "fit_link_capsule", no_fit)
+    second = _fresh("ur3")
+    for c1, c2 in zip(first.capsules, second.capsules, strict=True):
+        assert c1.link == c2.link and c1.radius == c2.radius
+        np.testing.assert_array_equal(c1.a, c2.a)
+        np.testing.assert_array_equal(c1.b, c2.b)
+
+
+def test_a_damaged_entry_is_refitted_and_keys_follow_the_points(tmp_path, monkeypatch):
+    monkeypatch.setenv("WBSAFE_CACHE_DIR", str(tmp_path))
+    ref = _fresh("ur3")
+    for f in (tmp_path / "capsules").glob("*.json"):
+        f.write_text("{not json")
+    calls = []
+    real = robot_module.fit_link_capsule
+    monkeypatch.setattr(robot_module, "fit_link_capsule", lambda *a, **k: calls.append(1) or real(*a, **k))
+    again = _fresh("ur3")
+    assert len(calls) == sum(f.source == "fit" for f in ref.capsule_fits)
+    assert [c.radius for c in again.capsules] == pytest.approx([c.radius for c in ref.capsules], rel=0, abs=0)
+    pts = np.random.default_rng(0).normal(size=(20, 3))
+    moved = pts.copy()
+    moved[0, 0] += 1e-9
+    assert cached_fit_key("l", pts) == cached_fit_key("l", pts.copy())
+    assert cached_fit_key("l", pts) != cached_fit_key("l", moved) != cached_fit_key("m", moved)
+
+
+def test_an_unwritable_cache_folder_is_skipped(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("WBSAFE_CACHE_DIR", str(blocker))
+    robot = _fresh("ur3")  # the fit still works
+    assert len(robot.capsules) == 8
