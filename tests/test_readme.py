@@ -27,3 +27,19 @@ def test_quickstart_runs_and_moves_the_arm_away():
     assert np.all(np.isfinite(result.u))
     assert np.linalg.norm(result.u) > 0.1  # the zero nominal command was overridden to dodge
     assert result.min_margin >= -1e-7
+
+
+def test_import_and_cli_help_load_no_heavy_dependency() -> None:
+    """``import wbsafe`` and building the command line's parser import none of Pinocchio,
+    numba, scipy.stats or filterpy: they load on first use (a fast start, ``wbsafe --help``)."""
+    import subprocess
+    import sys
+
+    heavy = "('pinocchio', 'numba', 'scipy.stats', 'filterpy', 'coal', 'mujoco')"
+    code = (f"import sys, wbsafe, wbsafe.cli as c; c.build_parser(); "
+            f"print(','.join(m for m in {heavy} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == ""
+    code2 = "import wbsafe; r = wbsafe.Robot; from wbsafe import SafetyFilter, load_scenario; print(r.__name__)"
+    out2 = subprocess.run([sys.executable, "-c", code2], capture_output=True, text=True, check=True).stdout
+    assert out2.strip() == "Robot"

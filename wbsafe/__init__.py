@@ -9,12 +9,50 @@ The public API::
     Scenario, load_scenario     experiment setups (TOML); wbsafe.experiments.run_trial runs one
 """
 
-from wbsafe.capsules import Capsule
-from wbsafe.estimation import Belief, ObstacleTracker, ObstacleTrackerBank, TrackStatus
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from wbsafe.exceptions import WbsafeError
-from wbsafe.filter import FilterProblem, FilterResult, FilterStatus, Obstacle, SafetyFilter
-from wbsafe.robot import KinematicState, Robot
-from wbsafe.scenario import Scenario, load_scenario
+
+if TYPE_CHECKING:  # the names for type checkers; at run time they are imported on first use
+    from wbsafe.capsules import Capsule
+    from wbsafe.estimation import Belief, ObstacleTracker, ObstacleTrackerBank, TrackStatus
+    from wbsafe.filter import FilterProblem, FilterResult, FilterStatus, Obstacle, SafetyFilter
+    from wbsafe.robot import KinematicState, Robot
+    from wbsafe.scenario import Scenario, load_scenario
+
+#: public name -> the module that defines it (imported lazily: ``import wbsafe`` stays fast and
+#: does not pull in Pinocchio, numba and scipy until they are used)
+_LAZY = {
+    "Capsule": "wbsafe.capsules",
+    "Belief": "wbsafe.estimation",
+    "ObstacleTracker": "wbsafe.estimation",
+    "ObstacleTrackerBank": "wbsafe.estimation",
+    "TrackStatus": "wbsafe.estimation",
+    "FilterProblem": "wbsafe.filter",
+    "FilterResult": "wbsafe.filter",
+    "FilterStatus": "wbsafe.filter",
+    "Obstacle": "wbsafe.filter",
+    "SafetyFilter": "wbsafe.filter",
+    "KinematicState": "wbsafe.robot",
+    "Robot": "wbsafe.robot",
+    "Scenario": "wbsafe.scenario",
+    "load_scenario": "wbsafe.scenario",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'wbsafe' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __version__ = "0.1.0"
 

@@ -32,14 +32,14 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from wbsafe.estimation import ObstacleTracker
-from wbsafe.filter import Obstacle, SafetyFilter
-from wbsafe.robot import Robot
+if TYPE_CHECKING:  # imported where used: registering the CLI command must stay cheap
+    from wbsafe.filter import Obstacle
+    from wbsafe.robot import Robot
 
 FloatArray = NDArray[np.float64]
 
@@ -93,6 +93,9 @@ def record_scene(robot: Robot, n_obstacles: int, steps: int, seed: int = 0, dt: 
         anchors[j] = base + d / np.linalg.norm(d) * (robot.capsules[k].radius + radius + rng.uniform(0.08, 0.3))
     pos = anchors.copy()
     vel = np.zeros((n_obstacles, 3))
+    from wbsafe.estimation import ObstacleTracker
+    from wbsafe.filter import Obstacle
+
     trackers = [ObstacleTracker(dt, sigma, accel_std=1.0) for _ in range(n_obstacles)]
     centres = np.empty((steps, n_obstacles, 3))
     beliefs: list[list[Obstacle]] = []
@@ -164,6 +167,8 @@ def time_filter(scene: BenchScene, method: str, warmup: int = 50, peer: MinkPeer
     import pinocchio as pin
 
     robot = scene.robot
+    from wbsafe.filter import SafetyFilter
+
     f = SafetyFilter(robot, method=method)
     T = len(scene.q_ref)
     for i in range(min(warmup, T)):
@@ -223,6 +228,8 @@ def time_mink_collision(scene: BenchScene, warmup: int = 50) -> dict[str, Any]:
 def memory_check(robot: Robot, steps: int, method: str = "drcbf-tight", n_obstacles: int = 7) -> dict[str, Any]:
     """Run ``steps`` filter steps on a looped scene; RSS and step time at the start and the end."""
     scene = record_scene(robot, n_obstacles, 2000, seed=1)
+    from wbsafe.filter import SafetyFilter
+
     f = SafetyFilter(robot, method=method)
     T = len(scene.q_ref)
     checkpoints = []
@@ -257,6 +264,8 @@ def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[st
         "results": [],
     }
     for name in robots:
+        from wbsafe.robot import Robot
+
         robot = Robot.load(name)
         for m in counts:
             if progress:
@@ -319,6 +328,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                        interleave=args.mink_timing == "interleaved")
     if args.memory:
         print(f"[bench] memory: {args.memory} steps of drcbf-tight on {robots[-1]} with 7 spheres ...", flush=True)
+        from wbsafe.robot import Robot
+
         report["memory"] = memory_check(Robot.load(robots[-1]), args.memory)
         cps = report["memory"]["checkpoints"]
         print(f"[bench]   max RSS {cps[0]['max_rss_mb']:.1f} -> {cps[-1]['max_rss_mb']:.1f} MB, "

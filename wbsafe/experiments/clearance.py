@@ -23,14 +23,16 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import NDArray
 
 from wbsafe.exceptions import ConfigError
-from wbsafe.robot import Robot
-from wbsafe.scenario import Scenario, position_ik
+
+if TYPE_CHECKING:  # imported where used: registering the CLI command must stay cheap
+    from wbsafe.robot import Robot
+    from wbsafe.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
 
@@ -83,6 +85,7 @@ def _pair_clearance(robot: Robot, q: FloatArray, centres: FloatArray) -> tuple[F
 def _ascend(robot: Robot, q: FloatArray, target: FloatArray, centres: FloatArray, tol: float,
             iters: int) -> FloatArray:
     """Null-space ascent of a soft minimum of the clearances, the end effector held within ``tol``."""
+    import pinocchio as pin
     model, data, fid = robot.model, robot.model.createData(), robot.ee_frame_id
     lo = np.where(np.isfinite(robot.lower), robot.lower, -1e9)
     hi = np.where(np.isfinite(robot.upper), robot.upper, 1e9)
@@ -134,6 +137,8 @@ def goal_clearance(
     Returns:
         One :class:`GoalClearance` per target, in order.
     """
+    from wbsafe.scenario import position_ik
+
     robot = scenario.load_robot()
     if geometry == "link-points":
         pts = points if points is not None else scenario.filter.points

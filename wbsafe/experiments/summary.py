@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import norm
 
 OUTCOMES = ("success", "collision", "stuck")
 
@@ -20,6 +19,8 @@ def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
     """Wilson score interval for a binomial rate ``k/n`` (robust at rates near 0 or 1)."""
     if n <= 0:
         return (math.nan, math.nan)
+    from scipy.stats import norm  # here: importing scipy.stats costs about a second
+
     z = float(norm.ppf(0.5 + confidence / 2.0))
     p = k / n
     denom = 1.0 + z * z / n

@@ -11,7 +11,6 @@ from typing import Any
 
 from wbsafe.exceptions import ParameterError
 from wbsafe.experiments.sweep import SweepSpec, param_value, read_rows, run_sweep
-from wbsafe.scenario import load_scenario, parse_override
 
 
 def _floats(text: str, what: str) -> tuple[float, ...]:
@@ -47,6 +46,7 @@ def _params(items: list[str]) -> dict[str, tuple[Any, ...]]:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from wbsafe.experiments.summary import plot_effective_radius, write_summary
+    from wbsafe.scenario import load_scenario, parse_override
 
     spec = SweepSpec(
         scenario=args.scenario,
@@ -93,6 +93,7 @@ def _radius_plot(spec: SweepSpec, out: Path, plot: Callable[..., None]) -> None:
     import numpy as np
 
     from wbsafe.experiments.trial import run_trial
+    from wbsafe.scenario import load_scenario
 
     dr = [m for m in ("drcbf-tight", "drcbf", "dr-radius") if m in spec.methods]  # the tight bound first
     if not dr:
