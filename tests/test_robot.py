@@ -485,3 +485,40 @@ def test_wbsafe_inspect_takes_a_urdf(tmp_path, capsys) -> None:
     assert main(["inspect", str(f)]) == 0
     out = capsys.readouterr().out
     assert out.startswith("arm: nq=1 nv=1") and "l1" in out
+
+
+def _three_link_urdf(path, second_offset: str) -> None:
+    box = "<collision><geometry><box size='0.1 0.1 0.1'/></geometry></collision>"
+    path.write_text(
+        f"<robot name='tri'><link name='base'>{box}</link><link name='l1'>{box}</link><link name='l2'>{box}</link>"
+        "<joint name='j1' type='revolute'><parent link='base'/><child link='l1'/><origin xyz='0 0 0.3'/>"
+        "<axis xyz='0 1 0'/><limit lower='-2' upper='2' effort='1' velocity='1'/></joint>"
+        f"<joint name='j2' type='revolute'><parent link='l1'/><child link='l2'/><origin xyz='{second_offset}'/>"
+        "<axis xyz='0 1 0'/><limit lower='-2' upper='2' effort='1' velocity='1'/></joint></robot>"
+    )
+
+
+def test_dropped_self_collision_pairs_are_named(tmp_path) -> None:
+    f = tmp_path / "tri.urdf"
+    _three_link_urdf(f, "0 0 -0.3")  # l2 back on the base: base / l2 overlap at home
+    with pytest.warns(UserWarning, match=r"tri: self-collision pairs .* not checked: base / l2"):
+        robot = Robot.from_urdf(f)
+    assert len(robot.self_collision_pairs) == 0
+    far = tmp_path / "far.urdf"
+    _three_link_urdf(far, "0 0 0.3")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing dropped: no warning
+        assert len(Robot.from_urdf(far).self_collision_pairs) == 1
+
+
+def test_spec_paths_are_relative_to_the_spec_file(tmp_path, monkeypatch) -> None:
+    sub = tmp_path / "cell"
+    sub.mkdir()
+    _three_link_urdf(sub / "tri.urdf", "0 0 0.3")
+    spec = sub / "tri.toml"
+    spec.write_text('name = "tri"\nurdf = "tri.urdf"\nee_frame = "l2"\n')
+    monkeypatch.chdir(tmp_path)  # not the spec's folder
+    robot = Robot.load(str(spec))
+    assert robot.urdf_path == sub / "tri.urdf" and robot.nq == 2

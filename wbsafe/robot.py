@@ -500,6 +500,15 @@ class Robot:
             keep = (d > 0.0) | np.array(
                 [frozenset((self.capsules[i].link, self.capsules[j].link)) in enabled for i, j in arr]
             )
+            dropped = [f"{self.capsules[i].link} / {self.capsules[j].link}" for i, j in arr[~keep]]
+            if dropped:
+                import warnings
+
+                warnings.warn(
+                    f"{self.name}: self-collision pairs whose capsules overlap at the home configuration are not "
+                    f"checked: {', '.join(dropped)} (name them in the spec's self_collision.enable to keep them)",
+                    stacklevel=3,
+                )
             arr = arr[keep]
         return arr
 

@@ -84,13 +84,21 @@ class RobotSpec:
     self_collision_enable: tuple[tuple[str, str], ...] = ()
     source: Path | None = None
 
+    def _resolve(self, path: str, package_dirs: list[Path]) -> Path:
+        """``package://`` against ``package_dirs``; a relative plain path against the spec's own
+        folder (not the working directory), as a file names its neighbours."""
+        p = resolve_package_path(path, package_dirs)
+        if not p.is_absolute() and not path.startswith("package://") and self.source is not None:
+            return self.source.parent / p
+        return p
+
     def urdf_path(self, package_dirs: list[Path]) -> Path:
-        """The URDF file this spec names, resolved."""
-        return resolve_package_path(self.urdf, package_dirs)
+        """The URDF file this spec names, resolved (relative paths from the spec's folder)."""
+        return self._resolve(self.urdf, package_dirs)
 
     def srdf_path(self, package_dirs: list[Path]) -> Path | None:
         """The SRDF file this spec names, resolved, or None."""
-        return None if self.srdf is None else resolve_package_path(self.srdf, package_dirs)
+        return None if self.srdf is None else self._resolve(self.srdf, package_dirs)
 
 
 _TOP_KEYS = {
