@@ -1194,3 +1194,18 @@ def test_link_distances_are_the_pairs_surface_distances(ur3: Robot) -> None:
             assert dist[link] == pytest.approx(d, abs=1e-12)
     assert min(dist.values()) == pytest.approx(float(pairs.distance[~ur3.capsule_fixed[pairs.capsule]].min()))
     assert res.min_margin >= -1e-12  # a constraint margin [m^2/s], not a distance
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_warmup_runs_every_path_and_changes_nothing(arms: dict[str, Robot], name: str) -> None:
+    robot = arms[name]
+    f = SafetyFilter(robot, "drcbf-tight")
+    seen = f.warmup()
+    assert {"solved/passthrough", "solved/cuts", "relaxed/cuts+blend", "relaxed/dual"} <= set(seen), seen
+    assert f.blend_steps == 6
+    q, u_nom, obstacles = infeasible_scene(robot, "twenty-obstacles")
+    fresh = SafetyFilter(robot, "drcbf-tight").solve(q, u_nom, obstacles)
+    after = f.solve(q, u_nom, obstacles)
+    np.testing.assert_array_equal(after.u, fresh.u)
+    assert after.status == fresh.status
+    assert set(SafetyFilter(robot, "nominal").warmup()) >= {"solved/passthrough", "solved/dual", "relaxed/dual"}

@@ -863,6 +863,58 @@ class SafetyFilter:
         return _StepArrays(qv, un, nominal_valid, W, lb, ub, means, covs, (jj, p, d_s, J, int_diag, float_diag), rows,
                            self_G, self_h, P_cost, q_cost, G, h, cones, self._capsule_links, (t0, t1, t2, t3))
 
+    # ----------------------------------------------------------------- warm-up
+    def warmup(self) -> dict[str, int]:
+        """Run every path of :meth:`solve` once on synthetic scenes at the home pose, so that
+        no later step pays for compiling it: a pass-through step, a solved step with active
+        constraints, an infeasible step (relaxed: the blend for a cone method, then the slack
+        problem with ``blend_steps = 0``) and a non-finite nominal command (the brake).
+
+        The filter's parameters and results are unchanged by it (the compiled code and the
+        solvers' caches are all it leaves). Returns how often each ``status/solver`` was seen.
+        """
+        robot = self.robot
+        q = np.array(robot.home, dtype=float)
+        kin = robot.kinematics(q)
+        movable = np.nonzero(~robot.capsule_fixed)[0]
+        k = int(movable[len(movable) // 2]) if movable.size else 0  # a mid-arm link: room around it
+        p = 0.5 * (kin.a[k] + kin.b[k])
+        J = kin.point_jacobians(p[None], np.array([k]))[0]
+        out = np.array([0.0, 0.0, 1.0]) if not np.any(J) else J[:, int(np.argmax(np.linalg.norm(J, axis=0)))]
+        out = out / max(float(np.linalg.norm(out)), 1e-12)
+        cov = np.diag([1e-4] * 3 + [1e-3] * 3)
+        r = float(robot.capsule_radius[k])
+        at_rest = Belief(np.zeros(6), cov)
+        reach = self.barrier.effective_radius(r + 0.05, at_rest)  # where u = 0 becomes feasible
+        near = Obstacle(np.r_[p + out * (reach + 0.03), -0.3 * out], cov, 0.05)
+        # between the softened rows' radius and the method's own: a cone method blends
+        soft = r + 0.05 + self.relax_margin + float(getattr(self.barrier, "kappa", 0.0)) * math.sqrt(3e-4)
+        mid = Obstacle(np.r_[p + out * max(0.5 * (soft + reach), soft + 0.01), 0.0, 0.0, 0.0], cov, 0.05)
+        inside = Obstacle(np.r_[p, 0.0, 0.0, 0.0], cov, 0.05)
+        toward = np.clip(np.linalg.pinv(J) @ out if np.any(J) else np.zeros(robot.nv), -robot.velocity_limit,
+                         robot.velocity_limit)
+        zero = np.zeros(robot.nv)
+        seen: dict[str, int] = {}
+
+        def run(u: FloatArray, obstacles: list[Obstacle]) -> None:
+            res = self.solve(q, u, obstacles)
+            key = f"{res.status}/{res.solver}"
+            seen[key] = seen.get(key, 0) + 1
+
+        run(zero, [])
+        run(zero, [near])
+        run(toward, [near])
+        run(zero, [mid])
+        run(toward, [near, inside])
+        steps = self.blend_steps
+        try:
+            object.__setattr__(self, "blend_steps", 0)
+            run(toward, [inside])
+        finally:
+            object.__setattr__(self, "blend_steps", steps)
+        run(np.full(robot.nv, np.nan), [near])
+        return seen
+
     # ----------------------------------------------------------------- solve
     def solve(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> FilterResult:
         """The safe command closest to ``u_nom`` at configuration ``q``.
