@@ -298,8 +298,8 @@ def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[st
 def format_table(report: dict[str, Any]) -> str:
     """A Markdown table of a :func:`run_bench` report."""
     lines = [
-        "| robot | spheres | method | step median [µs] | p99 [µs] | kin | geom | assembly | solve | active | "
-        "mink median [µs] | mink / filter |",
+        "| robot | spheres | method | step median [µs] | p99 [µs] | kin [µs] | geom [µs] | assembly [µs] | "
+        "solve [µs] | active [% of steps] | mink median [µs] | mink / filter |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for e in report["results"]:
