@@ -598,7 +598,7 @@ class ObstacleTrackerBank:
         dt, meas_std, accel_std, Q, init_vel_std, gate_prob, reject_repeats, reinit_after: As for
             :class:`ObstacleTracker`, shared by all obstacles.
         options: the keyword-only options of :class:`ObstacleTracker` (``accel_psd``,
-            ``init_pos_std``, ``init``, ``predict``).
+            ``init_pos_std``, ``init``, ``predict``, ``calibration_window``).
     """
 
     def __init__(
