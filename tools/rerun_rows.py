@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from wbsafe.experiments.sweep import Task, is_timing_field, read_rows, run_task
+from wbsafe.experiments.sweep import Task, is_timing_field, param_value, read_rows, run_task
 
 #: fields that are not results (which process ran the trial)
 _IGNORED = {"worker"}
@@ -48,7 +48,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=7, help="seed of the choice of trials (default 7)")
     args = ap.parse_args()
     methods = set(args.methods.split(",")) if args.methods else None
-    picks: list[tuple[str, dict[str, Any]]] = []
+    picks: list[tuple[dict[str, Any], dict[str, Any]]] = []
     for folder in args.folders:
         spec = json.loads((folder / "sweep.json").read_text())
         cells: dict[tuple[str, float, str], list[dict[str, Any]]] = {}
@@ -57,11 +57,15 @@ def main() -> int:
                 cells.setdefault((r["method"], float(r["sigma"]), r["cell_params"]), []).append(r)
         rng = random.Random(args.seed)
         for key in sorted(cells):
-            picks += [(spec["scenario"], r) for r in rng.sample(cells[key], min(args.per_cell, len(cells[key])))]
+            picks += [(spec, r) for r in rng.sample(cells[key], min(args.per_cell, len(cells[key])))]
     bad, worst = 0, 0.0
-    for scenario, r in picks:
-        params = tuple(sorted((k, float(v)) for k, v in json.loads(r["cell_params"]).items()))
-        new = run_task(Task(scenario, r["method"], r["sigma"], params, r["trial"], r["seed"]))
+    for spec, r in picks:
+        scenario = spec["scenario"]
+        params = tuple(sorted((k, param_value(v)) for k, v in json.loads(r["cell_params"]).items()))
+        task = Task(scenario, r["method"], r["sigma"], params, r["trial"], r["seed"], spec.get("mode"),
+                    tuple(sorted(spec.get("overrides", {}).items())), tuple(spec.get("unset", ())),
+                    r.get("seed_key", ""))
+        new = run_task(task)
         hard, w = compare(r, new, args.rtol)
         worst = max(worst, w)
         bad += bool(hard)

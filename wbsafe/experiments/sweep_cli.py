@@ -110,19 +110,24 @@ def _radius_plot(spec: SweepSpec, out: Path, plot: Callable[..., None]) -> None:
     plot(series, out / "effective_radius.png", f"{spec.scenario}: {method} effective safety radius (trial 0)")
 
 
+def fixed_params(text: str, where: str) -> dict[str, Any]:
+    """``k=v,k2=v2`` as a dict of grid values (:func:`_grid_value`); ``where`` names the
+    argument in the error."""
+    params: dict[str, Any] = {}
+    for item in filter(None, text.split(",")):
+        if "=" not in item:
+            raise ParameterError(f"expected k=v in {where!r}, got {item!r}")
+        k, v = item.split("=", 1)
+        params[k.strip()] = _grid_value(v)
+    return params
+
+
 def _select(text: str) -> tuple[Path, str, dict[str, Any]]:
     """``DIR:METHOD[:k=v,...]`` as (folder, method, parameters)."""
     parts = text.split(":")
     if len(parts) not in (2, 3) or not parts[1]:
         raise ParameterError(f"expected DIR:METHOD or DIR:METHOD:k=v,..., got {text!r}")
-    params: dict[str, Any] = {}
-    if len(parts) == 3 and parts[2]:
-        for item in parts[2].split(","):
-            if "=" not in item:
-                raise ParameterError(f"expected k=v in {text!r}, got {item!r}")
-            k, v = item.split("=", 1)
-            params[k.strip()] = _grid_value(v)
-    return Path(parts[0]), parts[1], params
+    return Path(parts[0]), parts[1], fixed_params(parts[2] if len(parts) == 3 else "", text)
 
 
 def _cell_rows(text: str) -> list[dict[str, Any]]:

@@ -73,14 +73,10 @@ class MethodChoice:
 
 def _split(text: str) -> tuple[str, dict[str, Any]]:
     """``method`` or ``method:k=v`` (``drcbf-dir:kappa=auto``)."""
-    from wbsafe.experiments.sweep_cli import _grid_value
+    from wbsafe.experiments.sweep_cli import fixed_params
 
     method, _, rest = text.partition(":")
-    params = {}
-    for item in filter(None, rest.split(",")):
-        k, _, v = item.partition("=")
-        params[k] = _grid_value(v)
-    return method, params
+    return method, fixed_params(rest, text)
 
 
 def _cell(rows: Sequence[dict[str, Any]], method: str, params: dict[str, Any]) -> list[dict[str, Any]]:

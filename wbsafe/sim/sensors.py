@@ -162,10 +162,7 @@ class PositionSensor:
         if not self.is_tick(k):
             return SensorReading(np.full((self.n, 3), np.nan), False, none, none, False)
         self.ticks += 1
-        z = rng.standard_normal((self.n, 3))
-        u_out = rng.random(self.n)
-        e = rng.standard_normal((self.n, 3))
-        u_drop = rng.random(self.n)
+        z, u_out, e, u_drop = self._tick_draws(rng)
         sigma = self.noise_std
         y = X + sigma * z
         outlier = u_out < self.outlier_prob
@@ -176,6 +173,12 @@ class PositionSensor:
         y[dropped] = np.nan
         out, frozen = self._deliver(k, y)
         return SensorReading(out, True, outlier, dropped, frozen)
+
+    def _tick_draws(self, rng: np.random.Generator) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The draws of every tick, whatever the settings (module docstring): noise ``z``
+        (n, 3), outlier uniforms (n,), outlier directions (n, 3), dropout uniforms (n,)."""
+        return (rng.standard_normal((self.n, 3)), rng.random(self.n), rng.standard_normal((self.n, 3)),
+                rng.random(self.n))
 
     def _deliver(self, k: int, taken_now: FloatArray) -> tuple[FloatArray, bool]:
         """Steps 4-5 of the module docstring for the rows taken at tick ``k`` (n, c): the
@@ -356,10 +359,7 @@ class CameraSensor(PositionSensor):
             return CameraReading(np.full((self.n, 3), np.nan), False, none, none, False, nan_R, none, none,
                                  np.full(self.n, np.nan))
         self.ticks += 1
-        z = rng.standard_normal((self.n, 3))
-        u_out = rng.random(self.n)
-        e = rng.standard_normal((self.n, 3))
-        u_drop = rng.random(self.n)
+        z, u_out, e, u_drop = self._tick_draws(rng)
         g_scale = rng.standard_normal(self.n)
         u_burst = rng.random(self.n)
         if self._scale is None:
