@@ -260,3 +260,16 @@ def test_tradeoff_curves_split_by_the_parameters_that_are_not_swept():
     assert sorted(curves) == [("drcbf", 0.1, ""), ("drcbf", 0.1, "blend_steps=6")]
     assert [json.loads(c.params)["kappa"] for c in curves[("drcbf", 0.1, "")]] == [0.5, 1.0, 2.0]
     assert [json.loads(c.params)["kappa"] for c in curves[("drcbf", 0.1, "blend_steps=6")]] == [0.5, 1.0]
+
+
+def test_summary_weights_the_active_step_violation_by_active_steps():
+    base = {"method": "drcbf-tight", "sigma": 0.1, "min_distance": 0.1, "time_to_goal": 1.0, "outcome": "success"}
+    rows = [{**base, "n_steps": 100, "cbf_violation_fraction": 0.01, "active_steps": 10,
+             "cbf_violation_active_fraction": 0.1},
+            {**base, "n_steps": 100, "cbf_violation_fraction": 0.0, "active_steps": 30,
+             "cbf_violation_active_fraction": 0.0},
+            {**base, "n_steps": 100, "cbf_violation_fraction": 0.0}]  # a row written before the field existed
+    (cell,) = summarize(rows)
+    assert cell.cbf_violation_fraction == pytest.approx(1 / 300)
+    assert cell.cbf_violation_active_fraction == pytest.approx(1 / 40)
+    assert "| 0.0250 |" in to_markdown([cell])

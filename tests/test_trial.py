@@ -37,6 +37,10 @@ def test_unfiltered_collides_and_the_nominal_cbf_with_the_true_state_succeeds(cr
     assert ok.oracle and ok.outcome == "success"
     assert ok.min_distance > 0.0 and ok.time_to_goal == pytest.approx(ok.duration)
     assert ok.cbf_violation_fraction == 0.0  # the filter saw the truth
+    # active steps: exactly the steps the filter did not pass through; none when unfiltered
+    assert ok.filter_active.sum() == ok.n_steps - ok.status_counts["passthrough"] > 0
+    assert ok.cbf_violation_active_fraction == 0.0 and not hit.filter_active.any()
+    assert hit.to_row()["active_steps"] == 0 and ok.to_row()["active_steps"] == ok.filter_active.sum()
     assert ok.track_counts["oracle"] == ok.n_steps
     # the time series line up: one row per control step plus the final state
     T = ok.n_steps + 1

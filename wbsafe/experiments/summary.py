@@ -49,8 +49,14 @@ class CellSummary:
     min_distance_median: float
     time_to_goal_median: float
     cbf_violation_fraction: float
+    cbf_violation_active_fraction: float
     effective_radius_median: float
     filter_step_median_us: float
+
+
+def _float(value: Any) -> float:
+    """A row's number; ``None`` (NaN written as JSON null) and a missing field as NaN."""
+    return math.nan if value is None else float(value)
 
 
 def _nanmedian(values: Sequence[float]) -> float:
@@ -89,6 +95,9 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> list[CellSummary]:
         steps = np.array([float(r.get("n_steps", 0)) for r in rs])
         viol = np.array([float(r.get("cbf_violation_fraction", math.nan)) for r in rs])
         ok = np.isfinite(viol) & (steps > 0)
+        act = np.array([float(r.get("active_steps", 0)) for r in rs])
+        act_viol = np.array([_float(r.get("cbf_violation_active_fraction")) for r in rs])
+        act_ok = np.isfinite(act_viol) & (act > 0)
         out.append(
             CellSummary(
                 method=method,
@@ -107,6 +116,10 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> list[CellSummary]:
                 cbf_violation_fraction=float(np.sum(viol[ok] * steps[ok]) / np.sum(steps[ok]))
                 if ok.any()
                 else math.nan,
+                # over the steps where the filter changed the command, weighted the same way
+                cbf_violation_active_fraction=float(np.sum(act_viol[act_ok] * act[act_ok]) / np.sum(act[act_ok]))
+                if act_ok.any()
+                else math.nan,
                 effective_radius_median=_nanmedian([float(r.get("mean_effective_radius", math.nan)) for r in rs]),
                 filter_step_median_us=1e6 * _nanmedian([float(r.get("median_filter_time", math.nan)) for r in rs]),
             )
@@ -123,8 +136,9 @@ def to_markdown(cells: Sequence[CellSummary], title: str = "") -> str:
     lines = [f"## {title}", ""] if title else []
     lines += [
         "| method | params | sigma [m] | n | success [95% CI] | collision [95% CI] | stuck [95% CI] | "
-        "min dist median [m] | time to goal [s] | CBF violated (true state), per step | filter step [µs] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "min dist median [m] | time to goal [s] | CBF violated (true state), per step | "
+        "per active step | filter step [µs] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in cells:
         params = ", ".join(param_text(k, v) for k, v in json.loads(c.params).items()) or "-"
@@ -132,7 +146,7 @@ def to_markdown(cells: Sequence[CellSummary], title: str = "") -> str:
             f"| {c.method} | {params} | {c.sigma:g} | {c.n} | {_fmt_rate(c.success, c.success_ci)} | "
             f"{_fmt_rate(c.collision, c.collision_ci)} | {_fmt_rate(c.stuck, c.stuck_ci)} | "
             f"{c.min_distance_median:.4f} | {c.time_to_goal_median:.2f} | {c.cbf_violation_fraction:.4f} | "
-            f"{c.filter_step_median_us:.0f} |"
+            f"{c.cbf_violation_active_fraction:.4f} | {c.filter_step_median_us:.0f} |"
         )
     return "\n".join(lines) + "\n"
 

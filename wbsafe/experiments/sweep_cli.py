@@ -166,7 +166,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "sweep",
         help="Monte Carlo study: every method x sigma x parameter cell, many trials each",
         description="Run every (method, sigma, parameter set) cell for --trials seeded trials into --out "
-        "(rows.jsonl, resumable), on local processes or Ray, then write summary.md/json with 95%% Wilson "
+        "(rows.jsonl, resumable), on local processes or Ray, then write summary.md/json with 95% Wilson "
         "intervals and plots. Trial i of every cell meets the same obstacle and noise streams (seeds from the "
         "scenario's name or seed_key, the sigma and i).",
     )

@@ -312,6 +312,7 @@ class TrialResult:
     path_length: float
     status_counts: dict[str, int]
     cbf_violation: NDArray[np.bool_]
+    filter_active: NDArray[np.bool_]
     true_G_max: FloatArray
     filter_time: FloatArray
     effective_radius: FloatArray
@@ -335,6 +336,15 @@ class TrialResult:
     def cbf_violation_fraction(self) -> float:
         """Fraction of control steps whose command violated the CBF condition under the true state."""
         return float(np.mean(self.cbf_violation[: self.n_steps])) if self.n_steps else 0.0
+
+    @property
+    def cbf_violation_active_fraction(self) -> float:
+        """Fraction of the *active* control steps (the filter changed the command: any status
+        but passthrough or unfiltered) whose command violated the CBF condition under the true
+        state: the per-step rate the chance constraint bounds by ``eps`` where it binds (0 when
+        no step was active; a sweep summary weights it by ``active_steps``)."""
+        active = self.filter_active[: self.n_steps]
+        return float(np.mean(self.cbf_violation[: self.n_steps][active])) if active.any() else 0.0
 
     @property
     def median_filter_time(self) -> float:
@@ -363,6 +373,8 @@ class TrialResult:
             "min_distance_link": self.min_distance_link,
             "path_length": self.path_length,
             "cbf_violation_fraction": self.cbf_violation_fraction,
+            "cbf_violation_active_fraction": self.cbf_violation_active_fraction,
+            "active_steps": int(self.filter_active[: self.n_steps].sum()),
             "median_filter_time": self.median_filter_time,
             "p95_filter_time": metrics.percentile(self.filter_time, 95),
             "mean_effective_radius": float(np.nanmean(self.effective_radius))
@@ -519,6 +531,7 @@ def run_trial(
     link_d = np.full((T_cap, L), np.inf)
     ee_path = np.zeros((T_cap, 3))
     viol = np.zeros(T_cap, dtype=bool)
+    active = np.zeros(T_cap, dtype=bool)
     gmax = np.full(T_cap, np.nan)
     ftime = np.full(T_cap, np.nan)
     eff = np.full(T_cap, np.nan)
@@ -620,6 +633,7 @@ def run_trial(
             else:
                 u, status = u_nom, "unfiltered"
             statuses.append(status)
+            active[k] = status not in ("passthrough", "unfiltered")
 
             # ---- the CBF condition under the true obstacle state, on the filter's own geometry
             if m:
@@ -693,6 +707,7 @@ def run_trial(
         path_length=metrics.path_length(ee_path[:T]),
         status_counts=metrics.count(statuses, STATUS_KEYS),
         cbf_violation=viol[:T],
+        filter_active=active[:T],
         true_G_max=gmax[:T],
         filter_time=ftime[:T],
         effective_radius=eff[:T],

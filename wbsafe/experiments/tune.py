@@ -41,8 +41,10 @@ __all__ = ["DEFAULT_GRIDS", "MethodChoice", "register", "tune"]
 
 def _dr_grid(kappas: tuple[float, ...]) -> tuple[dict[str, Any], ...]:
     """A DR method's caution, least first: the chance constraint (``kappa = 0``) at risk
-    levels 0.5 down to 0.05, then growing ``kappa`` at ``eps = 0.05``."""
-    return (*({"kappa": 0.0, "eps": e} for e in (0.5, 0.3, 0.2, 0.1)),
+    levels 0.9 down to 0.05, then growing ``kappa`` at ``eps = 0.05``. The grid starts as
+    close to the nominal CBF on the belief mean (``eps -> 1``) as ``fixed-margin``'s starts
+    at margin 0, so no method is denied its least cautious settings."""
+    return (*({"kappa": 0.0, "eps": e} for e in (0.9, 0.7, 0.5, 0.3, 0.2, 0.1)),
             *({"kappa": k, "eps": 0.05} for k in kappas))
 
 
@@ -262,7 +264,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "tune",
         help="fair comparison: each method's caution tuned on training seeds, judged on held-out seeds",
         description="Choose each method's caution knob on training seeds (least cautious value whose collision "
-        "rate's upper 95%% Wilson bound is <= --max-collision), then run every method with its knob, the "
+        "rate's upper 95% Wilson bound is <= --max-collision), then run every method with its knob, the "
         "unfiltered nominal controller and the oracle on held-out seeds.",
     )
     p.add_argument("--scenario", required=True, help="scenario name or .toml path")
