@@ -39,32 +39,42 @@ command can be derived from them.
 
 from __future__ import annotations
 
-import enum
-import functools
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from wbsafe._frozen import assemble
 from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, DrRadiusBarrier, PairGeometry, make_barrier
-from wbsafe.barriers.base import RowArrays, check_param
+from wbsafe.barriers.base import check_param
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import ParameterError, ShapeError
-from wbsafe.geometry import ObstaclePairs, SelfPairs, pairs_from_fields, step_pair_arrays
+from wbsafe.filter._kernels import (
+    _FAILED,
+    _INFEASIBLE,
+    _PASSED,
+    _SOLVED,
+    _first_solve,
+    _nonfinite_flags,
+    _pairs_rows_bounds,
+    _passthrough_point,
+    _relaxed_linear_qp,
+)
+from wbsafe.filter.obstacle import Obstacle
+from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus, _filter_problem, _StepArrays
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
-from wbsafe.solvers.base import max_violation_arrays
-from wbsafe.solvers.cutting_planes import SQP_CONVERGED, CuttingPlaneBackend, sqp_socp
-from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, solve_qp_dual
+from wbsafe.solvers.cutting_planes import CuttingPlaneBackend
+from wbsafe.solvers.dual_qp import SOLVED
 
 FloatArray = NDArray[np.float64]
+
+__all__ = ["AUTO_KAPPA", "AUTO_KAPPA_METHODS", "BLEND_STEPS", "DEFAULTS", "GEOMETRIES", "RELAX_MARGIN",
+           "SafetyFilter"]
 
 #: Default safety parameters. ``alpha`` [1/s], ``eps`` (chance level), ``kappa`` (radius
 #: factor of the Wasserstein ball, eq. 10), margins [m].
@@ -80,476 +90,6 @@ GEOMETRIES = ("capsules", "link-points")
 RELAX_MARGIN = 0.05
 #: default bisection steps of the blend (see ``SafetyFilter(blend_steps=...)``): share resolution 1/64
 BLEND_STEPS = 6
-
-
-@njit(cache=True)
-def _relaxed_linear_qp(
-    P_u: FloatArray, q_u: FloatArray, lb_u: FloatArray, ub_u: FloatArray, G_rows: FloatArray, h_rows: FloatArray,
-    rho: float,
-) -> tuple[FloatArray, int, int]:
-    """:meth:`SafetyFilter.relaxed_problem` for linear rows ``G_rows u <= h_rows`` (every
-    softened row of every method is linear), built and solved in one compiled call.
-
-    Variables ``[u; t]``, one slack per row: ``G_i u - t_i <= h_i``, ``0 <= t <= big``;
-    cost ``1/2 u^T P_u u + q_u^T u + rho (||t||^2 + sum t)``. Returns ``(x, status, iterations)``.
-    """
-    nv = q_u.shape[0]
-    ns = G_rows.shape[0]
-    n = nv + ns
-    P = np.zeros((n, n))
-    P[:nv, :nv] = P_u
-    q = np.empty(n)
-    q[:nv] = q_u
-    lb = np.empty(n)
-    ub = np.empty(n)
-    lb[:nv] = lb_u
-    ub[:nv] = ub_u
-    big = 0.0
-    for i in range(ns):
-        big = max(big, abs(h_rows[i]))
-    big = 1e3 + 10.0 * big
-    G = np.zeros((ns, n))
-    for i in range(ns):
-        P[nv + i, nv + i] = 2.0 * rho
-        q[nv + i] = rho
-        lb[nv + i] = 0.0
-        ub[nv + i] = big
-        for j in range(nv):
-            G[i, j] = G_rows[i, j]
-        G[i, nv + i] = -1.0
-    x, _, status, it = solve_qp_dual(P, q, lb, ub, G, h_rows, 0)
-    return x, status, it
-
-
-@njit(cache=True)
-def _passthrough_point(
-    u_nom: FloatArray, diagonal: bool, lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray, A: FloatArray,
-    b: FloatArray, c: FloatArray, d: FloatArray,
-) -> tuple[FloatArray, bool]:
-    """``u_nom`` clipped to the box, and whether it is the answer: it satisfies every
-    constraint and clipping is the box optimum (a diagonal weight, or nothing clipped)."""
-    n = u_nom.shape[0]
-    x = np.empty(n)
-    unclipped = True
-    for j in range(n):
-        x[j] = min(max(u_nom[j], lb[j]), ub[j])
-        unclipped = unclipped and x[j] == u_nom[j]
-    return x, (diagonal or unclipped) and max_violation_arrays(lb, ub, G, h, A, b, c, d, x) <= 0.0
-
-
-#: outcomes of :func:`_first_solve`
-_PASSED, _SOLVED, _INFEASIBLE, _FAILED = 0, 1, 2, 3
-
-
-@njit(cache=True)
-def _first_solve(
-    u_nom: FloatArray, diagonal: bool, P: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray, G: FloatArray,
-    h: FloatArray, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, cones: bool, tol: float,
-    step_tol: float, max_iter: int, smooth: float,
-) -> tuple[int, FloatArray, int]:
-    """The first try of every step in one compiled call: the passthrough test, then the
-    default backend's solve (``cuts``: :func:`~wbsafe.solvers.cutting_planes.sqp_socp` for
-    cones, ``dual``: :func:`~wbsafe.solvers.dual_qp.solve_qp_dual` for linear rows).
-
-    Passthrough: :func:`_passthrough_point`. Returns ``(outcome, x, iterations)``:
-    ``_PASSED`` or ``_SOLVED`` (``x`` within the box), ``_INFEASIBLE`` (proved by an
-    infeasible QP over implied cuts), ``_FAILED`` (numerical trouble or round limit: the
-    caller retries with the backend).
-    """
-    x, passed = _passthrough_point(u_nom, diagonal, lb, ub, G, h, A, b, c, d)
-    if passed:
-        return _PASSED, x, 0
-    n = u_nom.shape[0]
-    if cones:
-        outcome, x, it, status = sqp_socp(P, q, lb, ub, G, h, A, b, c, d, tol, step_tol, max_iter, smooth)
-        if status == INFEASIBLE:
-            return _INFEASIBLE, x, it
-        code = _SOLVED if outcome == SQP_CONVERGED else _FAILED
-    else:
-        x, _, status, it = solve_qp_dual(P, q, lb, ub, G, h, 0)
-        if status == INFEASIBLE:
-            return _INFEASIBLE, x, it
-        code = _SOLVED if status == SOLVED else _FAILED
-    for j in range(n):
-        if not np.isfinite(x[j]):
-            return _FAILED, x, it
-        x[j] = min(max(x[j], lb[j]), ub[j])  # solvers meet bounds to their tolerance
-    return code, x, it
-
-
-@njit(cache=True)
-def _box_bounds(vmax: FloatArray, iq: NDArray[np.int64], iv: NDArray[np.int64], lo: FloatArray, hi: FloatArray,
-                q: FloatArray, alpha: float) -> tuple[FloatArray, FloatArray]:
-    """``max(-vmax, alpha (lo - q)) <= u <= min(vmax, alpha (hi - q))``, kept ordered.
-
-    Outside a limit both bounds point back inside (clipped to the speed limit); if the
-    two still cross (contradictory limits), both become their midpoint.
-    """
-    ub = vmax.copy()
-    lb = -vmax
-    for k in range(iq.shape[0]):
-        j = iv[k]
-        ub[j] = min(ub[j], alpha * (hi[k] - q[iq[k]]))
-        lb[j] = max(lb[j], alpha * (lo[k] - q[iq[k]]))
-    for j in range(vmax.shape[0]):
-        ub[j] = min(max(ub[j], -vmax[j]), vmax[j])
-        lb[j] = min(max(lb[j], -vmax[j]), vmax[j])
-        if lb[j] > ub[j]:
-            mid = 0.5 * (lb[j] + ub[j])
-            lb[j] = mid
-            ub[j] = mid
-    return lb, ub
-
-
-@njit(cache=True)
-def _nonfinite_flags(q: FloatArray, u: FloatArray) -> int:
-    """Bit 1: ``q`` has a non-finite entry; bit 2: ``u`` has one."""
-    flags = 0
-    for j in range(q.shape[0]):
-        if not np.isfinite(q[j]):
-            flags |= 1
-            break
-    for j in range(u.shape[0]):
-        if not np.isfinite(u[j]):
-            flags |= 2
-            break
-    return flags
-
-
-@njit(cache=True)
-def _diag_offsets(P: int, S: int, nv: int) -> tuple[int, int, int, int, int, int, int, int, int]:
-    """Where each diagnostic field of P obstacle pairs and S self pairs lies in the float
-    buffer of :func:`_pairs_rows_bounds` (the one definition of its layout): the starts of
-    distance (P), normal (P, 3), radius_link (P), self distance (S), p1, p2, normal (S, 3
-    each), gradient (S, nv), and the total length."""
-    o_n = P
-    o_r = 4 * P
-    o_sd = 5 * P
-    o_p1 = o_sd + S
-    o_p2 = o_p1 + 3 * S
-    o_sn = o_p2 + 3 * S
-    o_g = o_sn + 3 * S
-    return 0, o_n, o_r, o_sd, o_p1, o_p2, o_sn, o_g, o_g + nv * S
-
-
-@njit(cache=True)
-def _pairs_rows_bounds(
-    oMi: FloatArray, J_world: FloatArray, centres: FloatArray, radii: FloatArray, q: FloatArray,
-    cap_joint: NDArray[np.int64], cap_ends: FloatArray, cap_radius: FloatArray, cap_movable: NDArray[np.bool_],
-    max_distance: float, self_pairs: NDArray[np.int64], cap_reach: FloatArray, self_max_distance: float,
-    cap_support: FloatArray, self_alpha: float, self_margin: float, vmax: FloatArray, lim_iq: NDArray[np.int64],
-    lim_iv: NDArray[np.int64], lim_lo: FloatArray, lim_hi: FloatArray, limit_alpha: float,
-) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
-           NDArray[np.int64], FloatArray]:
-    """The step's geometry and its fixed rows in one compiled call: the obstacle and self
-    pairs (:func:`wbsafe.geometry.step_pair_arrays`), the self-collision rows
-    ``-grad . u <= alpha_s (d - margin)`` (``d_dot = grad . u >= -alpha_s (d - margin)``)
-    and the box bounds (:func:`_box_bounds`).
-
-    Returns ``(obstacle, p, d_s, J, self_G (s, nv), self_h (s,), lb, ub, int_diag,
-    float_diag)``: the arrays the step uses, then the pairs' other fields packed in two
-    buffers (each returned array costs a fraction of a microsecond; these are read only
-    when the pairs are asked for, see :func:`_unpack_pairs`): ``int_diag`` = capsule (P),
-    then the self pairs (S, 2) flattened; ``float_diag`` laid out by :func:`_diag_offsets`.
-    """
-    obs, slf = step_pair_arrays(oMi, cap_joint, cap_ends, cap_radius, cap_movable, centres, radii, max_distance,
-                                self_pairs, cap_reach, self_max_distance, J_world, cap_support)
-    kk, jj, dist, p, n, d_s, r_link, J = obs
-    pairs, s_dist, p1, p2, s_n, grad = slf
-    P = jj.shape[0]
-    S = s_dist.shape[0]
-    nv = J.shape[2]
-    o_d, o_n, o_r, o_sd, o_p1, o_p2, o_sn, o_g, total = _diag_offsets(P, S, nv)
-    int_diag = np.empty(P + 2 * S, dtype=np.int64)
-    int_diag[:P] = kk
-    int_diag[P:] = pairs.ravel()
-    f = np.empty(total)
-    f[o_d:o_n] = dist
-    f[o_n:o_r] = n.ravel()
-    f[o_r:o_sd] = r_link
-    f[o_sd:o_p1] = s_dist
-    f[o_p1:o_p2] = p1.ravel()
-    f[o_p2:o_sn] = p2.ravel()
-    f[o_sn:o_g] = s_n.ravel()
-    f[o_g:total] = grad.ravel()
-    self_G = -grad
-    self_h = self_alpha * (s_dist - self_margin)
-    lb, ub = _box_bounds(vmax, lim_iq, lim_iv, lim_lo, lim_hi, q, limit_alpha)
-    return jj, p, d_s, J, self_G, self_h, lb, ub, int_diag, f
-
-
-def _unpack_pairs(obstacle: NDArray[np.int64], p: FloatArray, d_s: FloatArray, J: FloatArray,
-                  int_diag: NDArray[np.int64], float_diag: FloatArray) -> tuple[ObstaclePairs, SelfPairs]:
-    """The :class:`ObstaclePairs` and :class:`SelfPairs` of :func:`_pairs_rows_bounds`'
-    output (the packed fields as views of its buffers)."""
-    P, nv = J.shape[0], J.shape[2]
-    S = (int_diag.shape[0] - P) // 2
-    o_d, o_n, o_r, o_sd, o_p1, o_p2, o_sn, o_g, total = _diag_offsets(P, S, nv)
-    f = float_diag
-    obs = (int_diag[:P], obstacle, f[o_d:o_n], p, f[o_n:o_r].reshape(P, 3), d_s, f[o_r:o_sd], J)
-    slf = (int_diag[P:].reshape(S, 2), f[o_sd:o_p1], f[o_p1:o_p2].reshape(S, 3), f[o_p2:o_sn].reshape(S, 3),
-           f[o_sn:o_g].reshape(S, 3), f[o_g:total].reshape(S, nv))
-    return pairs_from_fields(obs, slf)
-
-
-class FilterStatus(enum.StrEnum):
-    """What happened in one :meth:`SafetyFilter.solve` (see the module docstring)."""
-
-    SOLVED = "solved"
-    RELAXED = "relaxed"
-    FALLBACK = "fallback"
-
-
-@dataclass(frozen=True, eq=False)
-class Obstacle:
-    """A spherical obstacle with a Gaussian belief over its position and velocity.
-
-    Attributes:
-        mean: (6,) mean of (position [m], velocity [m/s]), world frame.
-        cov: (6, 6) covariance, symmetric positive semi-definite.
-        radius: sphere radius [m], > 0.
-    """
-
-    mean: FloatArray
-    cov: FloatArray
-    radius: float
-
-    def __post_init__(self) -> None:
-        belief = Belief(np.asarray(self.mean, dtype=float), np.asarray(self.cov, dtype=float))  # validates
-        r = float(self.radius)
-        if not (math.isfinite(r) and r > 0):
-            raise ParameterError(f"Obstacle radius must be a positive length [m]; got {self.radius!r}")
-        object.__setattr__(self, "mean", belief.mean)
-        object.__setattr__(self, "cov", belief.cov)
-        object.__setattr__(self, "radius", r)
-        object.__setattr__(self, "_belief", belief)
-
-    @classmethod
-    def from_belief(cls, belief: Belief, radius: float) -> Obstacle:
-        """An obstacle of ``radius`` [m] whose state belief is ``belief``.
-
-        The belief was validated when it was made, so only the radius is checked here
-        (this runs once per obstacle per control step).
-        """
-        r = float(radius)
-        if not (math.isfinite(r) and r > 0):
-            raise ParameterError(f"Obstacle radius must be a positive length [m]; got {radius!r}")
-        return assemble(cls, mean=belief.mean, cov=belief.cov, radius=r, _belief=belief)
-
-    @classmethod
-    def known(cls, position: ArrayLike, radius: float, velocity: ArrayLike | None = None) -> Obstacle:
-        """An obstacle whose state is known exactly (zero covariance)."""
-        v = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float)
-        return cls(np.concatenate([np.asarray(position, dtype=float), v]), np.zeros((6, 6)), radius)
-
-    @property
-    def belief(self) -> Belief:
-        """The belief as a :class:`wbsafe.estimation.Belief`."""
-        return self._belief  # type: ignore[attr-defined, no-any-return]
-
-    @property
-    def position(self) -> FloatArray:
-        """Mean position (3,) [m]."""
-        return self.mean[:3]
-
-
-class _StepArrays(NamedTuple):
-    """One step's kernel outputs before any per-step object is built (the hot path's
-    data; :func:`_filter_problem` makes the :class:`FilterProblem` of them)."""
-
-    q: FloatArray
-    u_nom: FloatArray
-    nominal_valid: bool
-    W: FloatArray
-    lb: FloatArray
-    ub: FloatArray
-    means: FloatArray
-    covs: FloatArray
-    pair_arrays: tuple[Any, ...]  # _pairs_rows_bounds' (obstacle, p, d_s, J, int_diag, float_diag)
-    rows: RowArrays  # the obstacle pairs' constraint rows
-    self_G: FloatArray
-    self_h: FloatArray
-    P: FloatArray
-    q_cost: FloatArray
-    G: FloatArray  # linear block of the problem: self rows, and obstacle rows without a cone part
-    h: FloatArray
-    cone_rows: tuple[FloatArray, FloatArray, FloatArray, FloatArray]  # (A, b, c, d) of the cone block
-    capsule_links: list[str]
-    times: tuple[float, float, float, float]  # perf_counter at start, after kinematics, geometry, assembly
-
-    def part_timings(self) -> dict[str, float]:
-        """Seconds spent in ``kinematics``, ``geometry`` and ``assembly``."""
-        t0, t1, t2, t3 = self.times
-        return {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}
-
-
-def _filter_problem(st: _StepArrays) -> FilterProblem:
-    """The :class:`FilterProblem` of a step's arrays; its objects are built without
-    ``__init__`` (right by construction)."""
-    pairs, sp = _unpack_pairs(*st.pair_arrays)
-    A, b, c, d, cone_part = st.rows
-    cA, cb, cc, cd = st.cone_rows
-    problem = assemble(ConicProblem, P=st.P, q=st.q_cost, lb=st.lb, ub=st.ub, G=st.G, h=st.h, A=cA, b=cb, c=cc,
-                       d=cd, has_cones=cone_part)  # has_cones is a cached property, known here
-    return assemble(FilterProblem, q=st.q, u_nom=st.u_nom, W=st.W, lb=st.lb, ub=st.ub, pairs=pairs,
-                    obstacle_constraints=ConstraintBatch.trusted(A, b, c, d, has_cone_part=cone_part),
-                    self_pairs=sp, self_G=st.self_G, self_h=st.self_h, problem=problem,
-                    capsule_links=st.capsule_links,
-                    timings=st.part_timings(), means=st.means,
-                    covs=st.covs)
-
-
-@dataclass(frozen=True, eq=False)
-class FilterProblem:
-    """The assembled problem of one step, before solving (for inspection and tests).
-
-    Attributes:
-        q: (nq,) configuration; u_nom: (nv,) nominal command used (sanitised).
-        W: (nv, nv) cost weight; lb, ub: (nv,) box bounds (speed and position-limit CBFs).
-        pairs: the link–obstacle pairs within the influence distance.
-        obstacle_constraints: one constraint per pair (``ConstraintBatch``).
-        self_pairs: the self-collision pairs within their influence distance.
-        self_G, self_h: (s, nv), (s,) self-collision rows ``self_G u <= self_h``.
-        problem: the same as one :class:`ConicProblem` for a backend.
-    """
-
-    q: FloatArray
-    u_nom: FloatArray
-    W: FloatArray
-    lb: FloatArray
-    ub: FloatArray
-    pairs: ObstaclePairs
-    obstacle_constraints: ConstraintBatch
-    self_pairs: SelfPairs
-    self_G: FloatArray
-    self_h: FloatArray
-    problem: ConicProblem
-    capsule_links: list[str] = field(default_factory=list)
-    timings: dict[str, float] = field(default_factory=dict)
-    means: FloatArray = field(default_factory=lambda: np.zeros((0, 6)))
-    covs: FloatArray = field(default_factory=lambda: np.zeros((0, 6, 6)))
-
-    @property
-    def nv(self) -> int:
-        """Number of joint velocities."""
-        return int(self.u_nom.shape[0])
-
-    def residuals(self, u: ArrayLike) -> dict[str, FloatArray]:
-        """Constraint residuals at ``u`` (each ``<= 0`` where satisfied), by block."""
-        uu = np.asarray(u, dtype=float)
-        return {
-            "obstacle": self.obstacle_constraints.residual(uu),
-            "self": self.self_G @ uu - self.self_h,
-            "lower": self.lb - uu,
-            "upper": uu - self.ub,
-        }
-
-    def max_violation(self, u: ArrayLike) -> float:
-        """Largest constraint violation at ``u`` (``<= 0``: feasible)."""
-        vals = [float(np.max(r)) for r in self.residuals(u).values() if r.size]
-        return max(vals) if vals else 0.0
-
-
-@dataclass(frozen=True, eq=False)
-class FilterResult:
-    """The answer of one :meth:`SafetyFilter.solve`.
-
-    Attributes:
-        u: (nv,) safe joint velocities [rad/s], always finite and inside the box bounds.
-        status: :class:`FilterStatus`.
-        solver: backend that produced ``u`` ("passthrough" when ``u_nom`` was feasible).
-        slack: (P + s,) slacks of the relaxed problem (zeros unless it ran),
-            obstacle pairs first, then self-collision pairs.
-        nominal_valid: False when ``u_nom`` was non-finite and replaced by zeros.
-        iterations: solver iterations (cutting planes: outer rounds).
-        timings: seconds spent in ``kinematics``, ``geometry``, ``assembly``, ``solve``,
-            and ``total``.
-        blend: the share ``s`` of the method's own robustness that ``u`` satisfies: 1 when
-            ``solved``; in [0, 1) when a cone method was infeasible and ``blend_steps > 0``
-            found a feasible blend of its constraints with the ``dr-radius`` rows (see
-            :class:`SafetyFilter`); NaN when the slack problem or the brake ran.
-        step_arrays: the step's kernel outputs (internal), from which :attr:`problem` is
-            built.
-
-    :attr:`problem` (the assembled :class:`FilterProblem`), :attr:`pairs` (the
-    link–obstacle pairs considered, within the influence distance) and the per-pair
-    diagnostics (:attr:`pair_margin`, :attr:`active`, :attr:`violated`,
-    :attr:`self_margin`) are built on first access, so a control loop that reads only
-    ``u`` and ``status`` does not pay for them.
-    """
-
-    u: FloatArray
-    status: FilterStatus
-    solver: str
-    slack: FloatArray
-    nominal_valid: bool
-    iterations: int
-    timings: dict[str, float]
-    blend: float = 1.0
-    step_arrays: _StepArrays | None = field(default=None, repr=False)
-
-    @functools.cached_property
-    def problem(self) -> FilterProblem:
-        """The assembled :class:`FilterProblem` (built from ``step_arrays`` on first access
-        when the first try settled the step)."""
-        if self.step_arrays is None:
-            raise ParameterError("this FilterResult has neither a problem nor the step's arrays to build it")
-        return _filter_problem(self.step_arrays)
-
-    @property
-    def pairs(self) -> ObstaclePairs:
-        """The link–obstacle pairs considered (within the influence distance)."""
-        return self.problem.pairs
-
-    @functools.cached_property
-    def pair_margin(self) -> FloatArray:
-        """(P,) ``-residual`` of each pair's constraint at ``u`` (>= 0: satisfied)."""
-        return -self.problem.obstacle_constraints.residual(self.u)
-
-    @functools.cached_property
-    def active(self) -> NDArray[np.bool_]:
-        """(P,) pairs whose constraint is active (margin below ``1e-6``)."""
-        return self.pair_margin < 1e-6
-
-    @functools.cached_property
-    def violated(self) -> NDArray[np.int64]:
-        """Indices of the obstacle pairs whose own constraint fails at ``u``
-        (``pair_margin < -1e-9``; empty when ``solved``). For a cone method in the
-        ``relaxed`` case this is the truth about the method's constraints, while
-        ``slack`` is about the softened rows (see :meth:`SafetyFilter.relaxation_rows`)."""
-        if self.status == FilterStatus.SOLVED:
-            return np.zeros(0, dtype=np.int64)
-        return np.nonzero(self.pair_margin < -1e-9)[0]
-
-    @functools.cached_property
-    def self_margin(self) -> FloatArray:
-        """(s,) margin of each self-collision row at ``u`` (>= 0: satisfied)."""
-        return np.asarray(self.problem.self_h - self.problem.self_G @ self.u)
-
-    @property
-    def pair_links(self) -> list[str]:
-        """Link name of each obstacle pair."""
-        links = self.problem.capsule_links
-        return [links[k] for k in self.pairs.capsule]
-
-    @property
-    def min_margin(self) -> float:
-        """Smallest constraint margin over the obstacle pairs, in the units of ``G``
-        [m^2/s] (not a distance: see :attr:`link_distances`); 0 at an active constraint,
-        inf without pairs."""
-        return float(np.min(self.pair_margin)) if self.pair_margin.size else math.inf
-
-    @functools.cached_property
-    def link_distances(self) -> dict[str, float]:
-        """Link name -> smallest surface distance [m] between its capsule and an obstacle
-        sphere at its belief mean, over the pairs the filter considered (within its
-        influence distance); inf for a link without such a pair."""
-        out = dict.fromkeys(self.problem.capsule_links, math.inf)
-        p = self.pairs
-        for k, d in zip(p.capsule.tolist(), p.distance.tolist(), strict=True):
-            link = self.problem.capsule_links[k]
-            out[link] = min(out[link], d)
-        return out
 
 
 class SafetyFilter:
@@ -1129,3 +669,4 @@ class SafetyFilter:
                 nv = fp.nv
                 return self._clip(sol.x[:nv], fp), np.maximum(sol.x[nv:], 0.0), sol.solver, sol.iterations
         return None
+
