@@ -5,6 +5,9 @@ The public API::
     Robot                       robot model + capsules (Robot.load, Robot.from_urdf)
     ObstacleTracker, Belief     Kalman filter per obstacle and its Gaussian belief
     Obstacle, SafetyFilter      the per-step SOCP filter and its inputs
+    HalfSpace, Box, StaticCapsule, ConvexMesh
+                                static known geometry (SafetyFilter(environment=[...]))
+    Constraint                  the protocol of user constraints (SafetyFilter(constraints=[...]))
     FilterResult, FilterStatus  its output
     Scenario, load_scenario     experiment setups (TOML); wbsafe.experiments.run_trial runs one
 """
@@ -16,8 +19,17 @@ from wbsafe.exceptions import WbsafeError
 
 if TYPE_CHECKING:  # the names for type checkers; at run time they are imported on first use
     from wbsafe.capsules import Capsule
+    from wbsafe.environment import Box, ConvexMesh, HalfSpace, StaticCapsule
     from wbsafe.estimation import Belief, ObstacleTracker, ObstacleTrackerBank, TrackStatus
-    from wbsafe.filter import FilterProblem, FilterResult, FilterStatus, Obstacle, SafetyFilter
+    from wbsafe.filter import (
+        Constraint,
+        EnvironmentConstraint,
+        FilterProblem,
+        FilterResult,
+        FilterStatus,
+        Obstacle,
+        SafetyFilter,
+    )
     from wbsafe.robot import KinematicState, Robot
     from wbsafe.scenario import Scenario, load_scenario
 
@@ -29,6 +41,12 @@ _LAZY = {
     "ObstacleTracker": "wbsafe.estimation",
     "ObstacleTrackerBank": "wbsafe.estimation",
     "TrackStatus": "wbsafe.estimation",
+    "Box": "wbsafe.environment",
+    "ConvexMesh": "wbsafe.environment",
+    "HalfSpace": "wbsafe.environment",
+    "StaticCapsule": "wbsafe.environment",
+    "Constraint": "wbsafe.filter",
+    "EnvironmentConstraint": "wbsafe.filter",
     "FilterProblem": "wbsafe.filter",
     "FilterResult": "wbsafe.filter",
     "FilterStatus": "wbsafe.filter",
@@ -58,10 +76,15 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Belief",
+    "Box",
     "Capsule",
+    "Constraint",
+    "ConvexMesh",
+    "EnvironmentConstraint",
     "FilterProblem",
     "FilterResult",
     "FilterStatus",
+    "HalfSpace",
     "KinematicState",
     "Obstacle",
     "ObstacleTracker",
@@ -69,6 +92,7 @@ __all__ = [
     "Robot",
     "SafetyFilter",
     "Scenario",
+    "StaticCapsule",
     "TrackStatus",
     "WbsafeError",
     "__version__",

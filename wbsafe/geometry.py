@@ -274,7 +274,7 @@ def _clamp01(v: float) -> float:
 
 
 @njit(cache=True)
-def _closest_segment_segment(
+def closest_segment_segment(
     d1x: float, d1y: float, d1z: float, d2x: float, d2y: float, d2z: float, rx: float, ry: float, rz: float
 ) -> tuple[float, float]:
     """Parameters ``(s, t)`` in [0, 1] of the closest points ``a1 + s d1``, ``a2 + t d2`` of
@@ -336,7 +336,7 @@ def segment_pairs(
             continue
         d1x, d1y, d1z = b[i, 0] - a[i, 0], b[i, 1] - a[i, 1], b[i, 2] - a[i, 2]
         d2x, d2y, d2z = b[j, 0] - a[j, 0], b[j, 1] - a[j, 1], b[j, 2] - a[j, 2]
-        s, t = _closest_segment_segment(d1x, d1y, d1z, d2x, d2y, d2z, a[i, 0] - a[j, 0], a[i, 1] - a[j, 1],
+        s, t = closest_segment_segment(d1x, d1y, d1z, d2x, d2y, d2z, a[i, 0] - a[j, 0], a[i, 1] - a[j, 1],
                                         a[i, 2] - a[j, 2])
         q1x, q1y, q1z = a[i, 0] + s * d1x, a[i, 1] + s * d1y, a[i, 2] + s * d1z
         q2x, q2y, q2z = a[j, 0] + t * d2x, a[j, 1] + t * d2y, a[j, 2] + t * d2z

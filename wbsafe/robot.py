@@ -735,6 +735,27 @@ class KinematicState:
         self.J_world, oMi = self.joints(robot, q)
         self.a, self.b = capsule_endpoints(oMi, robot._cap_joint, robot._cap_ends_joint)
 
+    @classmethod
+    def from_joints(cls, robot: Robot, q: FloatArray, J_world: FloatArray, oMi: FloatArray) -> KinematicState:
+        """The state at ``q`` from its joint Jacobian ``J_world`` (6, nv) and placements
+        ``oMi`` (nj, 4, 4) computed already (the safety filter's step: no second pass)."""
+        kin = cls.__new__(cls)
+        kin.robot, kin.q, kin.J_world = robot, q, J_world
+        kin.a, kin.b = capsule_endpoints(oMi, robot._cap_joint, robot._cap_ends_joint)
+        return kin
+
+    def frame_position(self, frame: str | None = None) -> FloatArray:
+        """(3,) world position [m] of a frame's origin (default: the end effector)."""
+        return np.asarray(self.robot.frame_placement(self.q, frame).translation, dtype=float)
+
+    def frame_jacobian(self, frame: str | None = None) -> FloatArray:
+        """(6, nv) Jacobian ``[v; omega]`` of a frame's origin (default: the end effector)
+        in world-aligned axes, so ``J[:3] @ u`` is the frame origin's velocity [m/s]."""
+        robot = self.robot
+        fid = robot.ee_frame_id if frame is None else robot.frame_id(frame)
+        return np.asarray(pin.computeFrameJacobian(robot.model, robot.data, self.q, fid,
+                                                   pin.ReferenceFrame.LOCAL_WORLD_ALIGNED))
+
     @staticmethod
     def joints(robot: Robot, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """World Jacobian ``J_world`` (6, nv) of all joints and the joint placements ``oMi``

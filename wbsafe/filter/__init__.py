@@ -2,10 +2,12 @@
 
 Modules, one concept each: :mod:`~wbsafe.filter.safety_filter` (the filter and its step,
 readable top to bottom), :mod:`~wbsafe.filter.obstacle` (an uncertain obstacle),
+:mod:`~wbsafe.filter.constraints` (what it composes beside its obstacle pairs),
 :mod:`~wbsafe.filter.results` (status, assembled problem, result) and the private compiled
 kernels of the step.
 """
 
+from wbsafe.filter.constraints import Constraint, EnvironmentConstraint
 from wbsafe.filter.obstacle import Obstacle
 from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus
 from wbsafe.filter.safety_filter import (
@@ -25,6 +27,8 @@ __all__ = [
     "DEFAULTS",
     "GEOMETRIES",
     "RELAX_MARGIN",
+    "Constraint",
+    "EnvironmentConstraint",
     "FilterProblem",
     "FilterResult",
     "FilterStatus",

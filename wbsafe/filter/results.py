@@ -53,9 +53,12 @@ class _StepArrays(NamedTuple):
     rows: RowArrays  # the obstacle pairs' constraint rows
     self_G: FloatArray
     self_h: FloatArray
+    extra_G: FloatArray  # environment and user-constraint rows (see FilterProblem)
+    extra_h: FloatArray
+    extra_blocks: tuple[tuple[str, int], ...]
     P: FloatArray
     q_cost: FloatArray
-    G: FloatArray  # linear block of the problem: self rows, and obstacle rows without a cone part
+    G: FloatArray  # linear block of the problem: self rows, extra rows, obstacle rows without a cone part
     h: FloatArray
     cone_rows: tuple[FloatArray, FloatArray, FloatArray, FloatArray]  # (A, b, c, d) of the cone block
     capsule_links: list[str]
@@ -77,7 +80,8 @@ def _filter_problem(st: _StepArrays) -> FilterProblem:
                        d=cd, has_cones=cone_part)  # has_cones is a cached property, known here
     return assemble(FilterProblem, q=st.q, u_nom=st.u_nom, W=st.W, lb=st.lb, ub=st.ub, pairs=pairs,
                     obstacle_constraints=ConstraintBatch.trusted(A, b, c, d, has_cone_part=cone_part),
-                    self_pairs=sp, self_G=st.self_G, self_h=st.self_h, problem=problem,
+                    self_pairs=sp, self_G=st.self_G, self_h=st.self_h, extra_G=st.extra_G,
+                    extra_h=st.extra_h, extra_blocks=st.extra_blocks, problem=problem,
                     capsule_links=st.capsule_links,
                     timings=st.part_timings(), means=st.means,
                     covs=st.covs)
@@ -95,7 +99,14 @@ class FilterProblem:
         obstacle_constraints: one constraint per pair (``ConstraintBatch``).
         self_pairs: the self-collision pairs within their influence distance.
         self_G, self_h: (s, nv), (s,) self-collision rows ``self_G u <= self_h``.
+        extra_G, extra_h: (e, nv), (e,) the rows of the static environment and of the user
+            constraints, ``extra_G u <= extra_h``, in the blocks ``extra_blocks``
+            (``(name, rows)`` in order: ``"environment"``, then each constraint's class name).
         problem: the same as one :class:`ConicProblem` for a backend.
+
+    The deterministic linear rows (:attr:`linear_G`, :attr:`linear_h`) are the self rows
+    followed by the extra rows; the relaxed problem's slacks follow the obstacle pairs in
+    that order.
     """
 
     q: FloatArray
@@ -108,7 +119,10 @@ class FilterProblem:
     self_pairs: SelfPairs
     self_G: FloatArray
     self_h: FloatArray
+    extra_G: FloatArray
+    extra_h: FloatArray
     problem: ConicProblem
+    extra_blocks: tuple[tuple[str, int], ...] = ()
     capsule_links: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     means: FloatArray = field(default_factory=lambda: np.zeros((0, 6)))
@@ -119,15 +133,29 @@ class FilterProblem:
         """Number of joint velocities."""
         return int(self.u_nom.shape[0])
 
+    @functools.cached_property
+    def linear_G(self) -> FloatArray:
+        """(s + e, nv) the deterministic rows: self-collision, then the extra rows."""
+        return np.vstack((self.self_G, self.extra_G)) if len(self.extra_h) else self.self_G
+
+    @functools.cached_property
+    def linear_h(self) -> FloatArray:
+        """(s + e,) right-hand sides of :attr:`linear_G`."""
+        return np.concatenate((self.self_h, self.extra_h)) if len(self.extra_h) else self.self_h
+
     def residuals(self, u: ArrayLike) -> dict[str, FloatArray]:
-        """Constraint residuals at ``u`` (each ``<= 0`` where satisfied), by block."""
+        """Constraint residuals at ``u`` (each ``<= 0`` where satisfied), by block:
+        ``obstacle``, ``self``, each extra block by name, ``lower``, ``upper``."""
         uu = np.asarray(u, dtype=float)
-        return {
-            "obstacle": self.obstacle_constraints.residual(uu),
-            "self": self.self_G @ uu - self.self_h,
-            "lower": self.lb - uu,
-            "upper": uu - self.ub,
-        }
+        out = {"obstacle": self.obstacle_constraints.residual(uu), "self": self.self_G @ uu - self.self_h}
+        extra = self.extra_G @ uu - self.extra_h
+        start = 0
+        for name, n in self.extra_blocks:
+            out[name] = extra[start:start + n]
+            start += n
+        out["lower"] = self.lb - uu
+        out["upper"] = uu - self.ub
+        return out
 
     def max_violation(self, u: ArrayLike) -> float:
         """Largest constraint violation at ``u`` (``<= 0``: feasible)."""
@@ -210,6 +238,14 @@ class FilterResult:
     def self_margin(self) -> FloatArray:
         """(s,) margin of each self-collision row at ``u`` (>= 0: satisfied)."""
         return np.asarray(self.problem.self_h - self.problem.self_G @ self.u)
+
+    @functools.cached_property
+    def constraint_margins(self) -> dict[str, FloatArray]:
+        """Margin of each extra row at ``u`` (>= 0: satisfied) by block name:
+        ``"environment"`` (one row per contact, :class:`~wbsafe.filter.EnvironmentConstraint`)
+        and each user constraint's class name (see ``SafetyFilter(constraints=...)``)."""
+        res = self.problem.residuals(self.u)
+        return {name: -res[name] for name, _ in self.problem.extra_blocks}
 
     @property
     def pair_links(self) -> list[str]:

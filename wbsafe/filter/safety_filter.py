@@ -51,6 +51,7 @@ from numpy.typing import ArrayLike, NDArray
 from wbsafe._frozen import assemble
 from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, DrRadiusBarrier, PairGeometry, make_barrier
 from wbsafe.barriers.base import check_param
+from wbsafe.environment import Shape
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import ParameterError, ShapeError
 from wbsafe.filter._kernels import (
@@ -64,6 +65,7 @@ from wbsafe.filter._kernels import (
     _passthrough_point,
     _relaxed_linear_qp,
 )
+from wbsafe.filter.constraints import Constraint, EnvironmentConstraint, check_rows
 from wbsafe.filter.obstacle import Obstacle
 from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus, _filter_problem, _StepArrays
 from wbsafe.robot import KinematicState, Robot, as_vector
@@ -145,6 +147,14 @@ class SafetyFilter:
             since points have no volume; see :meth:`Robot.with_link_points`).
         points: link names for ``geometry="link-points"`` (ignored with ``"capsules"``).
         point_at: ``"origin"`` (default) or ``"com"``: where on each link its point is.
+        environment: static known solids (:class:`~wbsafe.HalfSpace`, :class:`~wbsafe.Box`,
+            :class:`~wbsafe.StaticCapsule`, :class:`~wbsafe.ConvexMesh`): every movable link
+            capsule keeps ``environment_margin`` from them by CBF rows of gain
+            ``environment_alpha`` (default: ``alpha``) for contacts within
+            ``environment_influence_distance`` (default: ``influence_distance``); see
+            :class:`~wbsafe.filter.EnvironmentConstraint`.
+        constraints: further constraints, objects with ``rows(q, kin) -> (G, h)`` meaning
+            ``G u <= h`` (:class:`~wbsafe.filter.Constraint`), composed with the rest.
 
     Parameters a method does not use (``eps`` and ``kappa`` for ``nominal``, ``ambiguity``
     and ``tail`` for all but ``drcbf-tight``) are ignored, so one parameter set can be swept
@@ -177,6 +187,11 @@ class SafetyFilter:
         geometry: str = "capsules",
         points: Sequence[str] | None = None,
         point_at: str = "origin",
+        environment: Sequence[Shape] = (),
+        constraints: Sequence[Constraint] = (),
+        environment_alpha: float | None = None,
+        environment_margin: float = 0.01,
+        environment_influence_distance: float | None = None,
     ) -> None:
         if method not in BARRIERS:
             raise ParameterError(f"unknown method {method!r}; expected one of {sorted(BARRIERS)}")
@@ -225,6 +240,7 @@ class SafetyFilter:
         self._weights = self._check_weights(weights)
         self._identity = np.eye(robot.nv)
         self._identity.flags.writeable = False  # shared by every step's FilterProblem
+        self._no_extra_G, self._no_extra_h = np.zeros((0, robot.nv)), np.zeros(0)
         self._solver_override = solver
         if isinstance(solver, str):
             backend = make_solver(solver)  # an unknown name fails here, not at the first step
@@ -243,6 +259,22 @@ class SafetyFilter:
         self._qp_relaxed_solver = self._dual
         self._solver_cache: dict[str, SolverBackend] = {"cuts": self._cuts, "dual": self._dual}
         self._capsule_links = [c.link for c in robot.capsules]
+        self.environment = tuple(environment)
+        self.constraints = tuple(constraints)
+        self._extra: list[tuple[str, Constraint]] = []
+        if self.environment:
+            self._extra.append(("environment", EnvironmentConstraint(
+                self.environment, self.alpha if environment_alpha is None else environment_alpha, environment_margin,
+                self.influence_distance if environment_influence_distance is None
+                else environment_influence_distance)))
+        for i, con in enumerate(self.constraints):
+            if not callable(getattr(con, "rows", None)):
+                raise ParameterError(f"constraints[{i}] must have a method rows(q, kin) -> (G, h); got "
+                                     f"{type(con).__name__}")
+            name, n = type(con).__name__, 2
+            while name in dict(self._extra):
+                name, n = f"{type(con).__name__}#{n}", n + 1
+            self._extra.append((name, con))
         self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi = self._limit_indices()
         # the constant arguments of _pairs_rows_bounds, in its order
         self._step_tables = (
@@ -255,7 +287,8 @@ class SafetyFilter:
 
     #: parameters copied into the compiled step's tables or the barrier at construction
     _FIXED = frozenset({"robot", "geometry", "method", "alpha", "barrier", "kappa_auto", "influence_distance",
-                        "self_collision", "self_alpha", "self_margin", "self_influence_distance", "limit_alpha"})
+                        "self_collision", "self_alpha", "self_margin", "self_influence_distance", "limit_alpha",
+                        "environment", "constraints"})
 
     def __setattr__(self, name: str, value: Any) -> None:
         if name in self._FIXED and "_step_tables" in self.__dict__:
@@ -343,6 +376,24 @@ class SafetyFilter:
         """Assemble the problem of one step without solving it."""
         return _filter_problem(self._step_arrays(q, u_nom, obstacles))
 
+    def _extra_rows(self, q: FloatArray, J_world: FloatArray, oMi: FloatArray
+                    ) -> tuple[FloatArray, FloatArray, tuple[tuple[str, int], ...]]:
+        """The rows of the environment and the user constraints at ``q``, stacked, and their
+        blocks ``(name, rows)``."""
+        kin: KinematicState | None = None
+        Gs, hs, blocks = [], [], []
+        for name, con in self._extra:
+            if isinstance(con, EnvironmentConstraint):  # compiled; checked by construction
+                G, h = con.rows_from_joints(self.robot, q, J_world, oMi)
+            else:
+                if kin is None:
+                    kin = KinematicState.from_joints(self.robot, q, J_world, oMi)
+                G, h = check_rows(name, *con.rows(q, kin), self.robot.nv)
+            Gs.append(G)
+            hs.append(h)
+            blocks.append((name, len(h)))
+        return np.vstack(Gs), np.concatenate(hs), tuple(blocks)
+
     def _step_arrays(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> _StepArrays:
         """Kinematics, geometry and constraint rows of one step as bare arrays (the
         kernels' outputs); :func:`_filter_problem` wraps them in the per-step objects."""
@@ -378,6 +429,12 @@ class SafetyFilter:
         # are validated at construction; the kernel reads the means' first 3 columns)
         jj, p, d_s, J, self_G, self_h, lb, ub, int_diag, float_diag = _pairs_rows_bounds(
             oMi, J_world, means, radii, qv, *self._step_tables)
+        if self._extra:
+            extra_G, extra_h, blocks = self._extra_rows(qv, J_world, oMi)
+            self_lin_G, self_lin_h = np.vstack((self_G, extra_G)), np.concatenate((self_h, extra_h))
+        else:
+            extra_G, extra_h, blocks = self._no_extra_G, self._no_extra_h, ()
+            self_lin_G, self_lin_h = self_G, self_h
         t2 = time.perf_counter()
         if len(jj):
             rows = self.barrier.row_arrays(p, J, jj, d_s, means, covs)
@@ -395,13 +452,14 @@ class SafetyFilter:
         # (a row whose cone part is zero is still exact as a cone)
         A, b, c, d, cone_part = rows
         if not cone_part:  # e.g. a DR method with zero covariance
-            G, h = np.vstack((self_G, -c)), np.concatenate((self_h, d))
+            G, h = np.vstack((self_lin_G, -c)), np.concatenate((self_lin_h, d))
             cones = (A[:0], b[:0], c[:0], d[:0])
         else:
-            G, h, cones = self_G, self_h, (A, b, c, d)
+            G, h, cones = self_lin_G, self_lin_h, (A, b, c, d)
         t3 = time.perf_counter()
         return _StepArrays(qv, un, nominal_valid, W, lb, ub, means, covs, (jj, p, d_s, J, int_diag, float_diag), rows,
-                           self_G, self_h, P_cost, q_cost, G, h, cones, self._capsule_links, (t0, t1, t2, t3))
+                           self_G, self_h, extra_G, extra_h, blocks, P_cost, q_cost, G, h, cones,
+                           self._capsule_links, (t0, t1, t2, t3))
 
     # ----------------------------------------------------------------- warm-up
     def warmup(self) -> dict[str, int]:
@@ -485,7 +543,7 @@ class SafetyFilter:
                                                     FilterProblem | None]:
         """The first try on the step's arrays; the per-step objects are built only when it
         does not settle the step (the returned problem; None when it did)."""
-        n_slack = len(st.pair_arrays[0]) + len(st.self_h)
+        n_slack = len(st.pair_arrays[0]) + len(st.self_h) + len(st.extra_h)
         cones = st.cone_rows
         has_cones = st.rows[4]
         backend = self._solver(has_cones)
@@ -512,7 +570,7 @@ class SafetyFilter:
                        ) -> tuple[FloatArray, FilterStatus, str, int, FloatArray, float]:
         """The rest of the policy after a first try with ``outcome`` (module docstring)."""
         prob = fp.problem
-        zero_slack = np.zeros(len(fp.pairs) + len(fp.self_h))
+        zero_slack = np.zeros(len(fp.pairs) + len(fp.linear_h))
         if outcome != _INFEASIBLE:  # an override, or numerical trouble: the backend with its own fallbacks
             sol = backend.solve(prob)
             if sol.found and np.all(np.isfinite(sol.x)):
@@ -543,7 +601,7 @@ class SafetyFilter:
         soft = self.relaxation_rows(fp) if soft is None else soft
         s = float(share)
         prob = fp.problem
-        return ConicProblem(prob.P, prob.q, prob.lb, prob.ub, fp.self_G, fp.self_h, s * cons.A, s * cons.b,
+        return ConicProblem(prob.P, prob.q, prob.lb, prob.ub, fp.linear_G, fp.linear_h, s * cons.A, s * cons.b,
                             soft.c + s * (cons.c - soft.c), soft.d + s * (cons.d - soft.d))
 
     def _solve_blend(self, fp: FilterProblem, backend: SolverBackend, soft: ConstraintBatch,
@@ -607,7 +665,7 @@ class SafetyFilter:
         prob = fp.problem
         nv = fp.nv
         cons = self.relaxation_rows(fp)
-        n_obs, n_self = len(cons), len(fp.self_h)
+        n_obs, n_self = len(cons), len(fp.linear_h)
         ns = n_obs + n_self
         n = nv + ns
         rho = self.relax_weight
@@ -615,18 +673,18 @@ class SafetyFilter:
         P[:nv, :nv] = prob.P
         P[nv:, nv:] = 2.0 * rho * np.eye(ns)
         qv = np.concatenate([prob.q, np.full(ns, rho)])
-        big = 1e3 + 10.0 * float(np.max(np.abs(np.concatenate([fp.self_h, cons.d, [0.0]]))))
+        big = 1e3 + 10.0 * float(np.max(np.abs(np.concatenate([fp.linear_h, cons.d, [0.0]]))))
         lb = np.concatenate([prob.lb, np.zeros(ns)])
         ub = np.concatenate([prob.ub, np.full(ns, big)])
         obs_slack = nv + np.arange(n_obs)
         self_slack = nv + n_obs + np.arange(n_self)
-        G_self = np.hstack([fp.self_G, np.zeros((n_self, ns))])
+        G_self = np.hstack([fp.linear_G, np.zeros((n_self, ns))])
         G_self[np.arange(n_self), self_slack] = -1.0
         if cons.m == 0:  # linear rows: -c u - t <= d
             G_obs = np.zeros((n_obs, n))
             G_obs[:, :nv] = -cons.c
             G_obs[np.arange(n_obs), obs_slack] = -1.0
-            return ConicProblem(P, qv, lb, ub, np.vstack([G_self, G_obs]), np.concatenate([fp.self_h, cons.d]),
+            return ConicProblem(P, qv, lb, ub, np.vstack([G_self, G_obs]), np.concatenate([fp.linear_h, cons.d]),
                                 np.zeros((0, 0, n)), np.zeros((0, 0)), np.zeros((0, n)), np.zeros(0))
         # cones: ||A u + b|| <= c u + t + d
         A = np.zeros((n_obs, cons.m, n))
@@ -634,14 +692,14 @@ class SafetyFilter:
         c = np.zeros((n_obs, n))
         c[:, :nv] = cons.c
         c[np.arange(n_obs), obs_slack] = 1.0
-        return ConicProblem(P, qv, lb, ub, G_self, fp.self_h, A, cons.b, c, cons.d)
+        return ConicProblem(P, qv, lb, ub, G_self, fp.linear_h, A, cons.b, c, cons.d)
 
     def _slack_qp(self, fp: FilterProblem, soft: ConstraintBatch) -> tuple[FloatArray, int, int]:
         """:meth:`relaxed_problem` for linear softened rows ``soft``, built and solved in one
         compiled call: ``(x = [u; t], status, iterations)``, slacks in the order of
         :meth:`relaxed_problem` (obstacle pairs, then self-collision rows)."""
-        rows = np.vstack((-soft.c, fp.self_G)) if len(soft) else fp.self_G
-        h = np.concatenate((soft.d, fp.self_h)) if len(soft) else fp.self_h
+        rows = np.vstack((-soft.c, fp.linear_G)) if len(soft) else fp.linear_G
+        h = np.concatenate((soft.d, fp.linear_h)) if len(soft) else fp.linear_h
         return _relaxed_linear_qp(fp.problem.P, fp.problem.q, fp.lb, fp.ub, np.ascontiguousarray(rows),
                                   np.ascontiguousarray(h), self.relax_weight)
 
