@@ -159,8 +159,12 @@ def sphere_pairs(
     centres: FloatArray,
     radii: FloatArray,
     max_distance: float,
+    owner: IntArray,
 ) -> tuple[IntArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Capsule–sphere pairs with surface distance below ``max_distance``.
+
+    ``owner[j] >= 0`` pairs sphere ``j`` with capsule ``owner[j]`` only (the per-link
+    stand-in of a capsule obstacle, :func:`capsule_obstacle_centres`); ``-1``: every capsule.
 
     For capsule ``k`` (segment ``[a_k, b_k]``, radius ``radius_k``; skipped unless
     ``use_k``) and sphere ``j`` (centre ``centres[j, :3]``; wider rows are allowed, e.g.
@@ -187,6 +191,8 @@ def sphere_pairs(
         ux, uy, uz = b[k, 0] - ax, b[k, 1] - ay, b[k, 2] - az
         L2 = ux * ux + uy * uy + uz * uz
         for j in range(m):
+            if owner[j] >= 0 and owner[j] != k:
+                continue
             rx, ry, rz = centres[j, 0] - ax, centres[j, 1] - ay, centres[j, 2] - az
             t = 0.0
             if L2 > 1e-24:
@@ -305,6 +311,39 @@ def closest_segment_segment(
         t = 1.0
         s = _clamp01((bb - c) / a)
     return s, t
+
+
+@njit(cache=True)
+def capsule_obstacle_centres(
+    a: FloatArray, b: FloatArray, use: NDArray[np.bool_], centres: FloatArray, half_segments: FloatArray
+) -> tuple[FloatArray, IntArray, IntArray]:
+    """Per-link stand-ins of capsule obstacles: for obstacle ``j`` (axis ``centre_j +- s_j``)
+    and capsule ``k`` (used), the point ``centre_j + t* s_j`` of the obstacle's axis closest
+    to the capsule's segment, with ``t*`` in [-1, 1] (docs/maths.md, "Capsule obstacles").
+
+    Returns ``(offset (K m, 3), owner (K m,), obstacle (K m,))``: the stand-in's offset from
+    the centre, its capsule and its obstacle, obstacle-major.
+    """
+    K, m = a.shape[0], centres.shape[0]
+    off = np.empty((K * m, 3))
+    own = np.empty(K * m, dtype=np.int64)
+    obs = np.empty(K * m, dtype=np.int64)
+    cnt = 0
+    for j in range(m):
+        sx, sy, sz = half_segments[j, 0], half_segments[j, 1], half_segments[j, 2]
+        ex, ey, ez = centres[j, 0] - sx, centres[j, 1] - sy, centres[j, 2] - sz  # the axis from c - s to c + s
+        for k in range(K):
+            if not use[k]:
+                continue
+            d1x, d1y, d1z = b[k, 0] - a[k, 0], b[k, 1] - a[k, 1], b[k, 2] - a[k, 2]
+            _s, t = closest_segment_segment(d1x, d1y, d1z, 2.0 * sx, 2.0 * sy, 2.0 * sz, a[k, 0] - ex, a[k, 1] - ey,
+                                            a[k, 2] - ez)
+            w = 2.0 * t - 1.0
+            off[cnt, 0], off[cnt, 1], off[cnt, 2] = w * sx, w * sy, w * sz
+            own[cnt] = k
+            obs[cnt] = j
+            cnt += 1
+    return off[:cnt], own[:cnt], obs[:cnt]
 
 
 @njit(cache=True)
@@ -446,11 +485,11 @@ def pairs_from_fields(obstacle_fields: tuple[Any, ...], self_fields: tuple[Any, 
 @njit(cache=True)
 def obstacle_pair_arrays(
     a: FloatArray, b: FloatArray, radius: FloatArray, use: NDArray[np.bool_], centres: FloatArray,
-    radii: FloatArray, max_distance: float, J_world: FloatArray, support: FloatArray,
+    radii: FloatArray, max_distance: float, J_world: FloatArray, support: FloatArray, owner: IntArray,
 ) -> tuple[IntArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """:func:`sphere_pairs` and :func:`point_jacobians` of the kept pairs in one call
     (the per-step path); returns the fields of :class:`ObstaclePairs` in order."""
-    kk, jj, dist, p, n, d_s = sphere_pairs(a, b, radius, use, centres, radii, max_distance)
+    kk, jj, dist, p, n, d_s = sphere_pairs(a, b, radius, use, centres, radii, max_distance, owner)
     r_link = np.empty(kk.shape[0])
     for i in range(kk.shape[0]):
         r_link[i] = radius[kk[i]]
@@ -476,7 +515,7 @@ def self_pair_arrays(
 def step_pair_arrays(
     oMi: FloatArray, cap_joint: IntArray, cap_ends: FloatArray, radius: FloatArray, use: NDArray[np.bool_],
     centres: FloatArray, radii: FloatArray, max_distance: float, self_pairs: IntArray, reach: FloatArray,
-    self_max_distance: float, J_world: FloatArray, support: FloatArray,
+    self_max_distance: float, J_world: FloatArray, support: FloatArray, owner: IntArray,
 ) -> tuple[tuple[IntArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
            tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]]:
     """One control step's geometry in one compiled call: :func:`capsule_endpoints`,
@@ -487,6 +526,6 @@ def step_pair_arrays(
     :class:`SelfPairs` in order.
     """
     a, b = capsule_endpoints(oMi, cap_joint, cap_ends)
-    obs = obstacle_pair_arrays(a, b, radius, use, centres, radii, max_distance, J_world, support)
+    obs = obstacle_pair_arrays(a, b, radius, use, centres, radii, max_distance, J_world, support, owner)
     slf = self_pair_arrays(a, b, radius, self_pairs, reach, self_max_distance, J_world, support)
     return obs, slf

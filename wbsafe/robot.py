@@ -817,7 +817,7 @@ class KinematicState:
         return ObstaclePairs(
             *obstacle_pair_arrays(
                 self.a, self.b, robot.capsule_radius, use, C, Rr, float(max_distance), self.J_world,
-                robot._cap_support,
+                robot._cap_support, np.full(Rr.shape[0], -1, dtype=np.int64),
             )
         )
 

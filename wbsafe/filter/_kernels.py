@@ -176,7 +176,7 @@ def _pairs_rows_bounds(
     cap_joint: NDArray[np.int64], cap_ends: FloatArray, cap_radius: FloatArray, cap_movable: NDArray[np.bool_],
     max_distance: float, self_pairs: NDArray[np.int64], cap_reach: FloatArray, self_max_distance: float,
     cap_support: FloatArray, self_alpha: float, self_margin: float, vmax: FloatArray, lim_iq: NDArray[np.int64],
-    lim_iv: NDArray[np.int64], lim_lo: FloatArray, lim_hi: FloatArray, limit_alpha: float,
+    lim_iv: NDArray[np.int64], lim_lo: FloatArray, lim_hi: FloatArray, limit_alpha: float, owner: NDArray[np.int64],
 ) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
            NDArray[np.int64], FloatArray]:
     """The step's geometry and its fixed rows in one compiled call: the obstacle and self
@@ -191,7 +191,7 @@ def _pairs_rows_bounds(
     then the self pairs (S, 2) flattened; ``float_diag`` laid out by :func:`_diag_offsets`.
     """
     obs, slf = step_pair_arrays(oMi, cap_joint, cap_ends, cap_radius, cap_movable, centres, radii, max_distance,
-                                self_pairs, cap_reach, self_max_distance, J_world, cap_support)
+                                self_pairs, cap_reach, self_max_distance, J_world, cap_support, owner)
     kk, jj, dist, p, n, d_s, r_link, J = obs
     pairs, s_dist, p1, p2, s_n, grad = slf
     P = jj.shape[0]

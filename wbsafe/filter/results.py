@@ -62,6 +62,7 @@ class _StepArrays(NamedTuple):
     h: FloatArray
     cone_rows: tuple[FloatArray, FloatArray, FloatArray, FloatArray]  # (A, b, c, d) of the cone block
     capsule_links: list[str]
+    part_of: NDArray[np.int64] | None  # input obstacle of each row of means (None: the identity)
     times: tuple[float, float, float, float]  # perf_counter at start, after kinematics, geometry, assembly
 
     def part_timings(self) -> dict[str, float]:
@@ -84,7 +85,7 @@ def _filter_problem(st: _StepArrays) -> FilterProblem:
                     extra_h=st.extra_h, extra_blocks=st.extra_blocks, problem=problem,
                     capsule_links=st.capsule_links,
                     timings=st.part_timings(), means=st.means,
-                    covs=st.covs)
+                    covs=st.covs, part_of=st.part_of)
 
 
 
@@ -127,6 +128,14 @@ class FilterProblem:
     timings: dict[str, float] = field(default_factory=dict)
     means: FloatArray = field(default_factory=lambda: np.zeros((0, 6)))
     covs: FloatArray = field(default_factory=lambda: np.zeros((0, 6, 6)))
+    part_of: NDArray[np.int64] | None = None
+
+    @property
+    def obstacle_index(self) -> NDArray[np.int64]:
+        """(n,) the input obstacle of each row of ``means`` / ``covs`` (what
+        ``pairs.obstacle`` indexes): the identity without capsule obstacles; with them,
+        the spheres first, then one stand-in per capsule obstacle and movable link."""
+        return np.arange(len(self.means)) if self.part_of is None else self.part_of
 
     @property
     def nv(self) -> int:

@@ -68,6 +68,7 @@ from wbsafe.filter._kernels import (
 from wbsafe.filter.constraints import Constraint, EnvironmentConstraint, check_rows
 from wbsafe.filter.obstacle import Obstacle
 from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus, _filter_problem, _StepArrays
+from wbsafe.geometry import capsule_endpoints, capsule_obstacle_centres
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
 from wbsafe.solvers.cutting_planes import CuttingPlaneBackend
@@ -376,6 +377,26 @@ class SafetyFilter:
         """Assemble the problem of one step without solving it."""
         return _filter_problem(self._step_arrays(q, u_nom, obstacles))
 
+    def _capsule_stand_ins(self, oMi: FloatArray, obstacles: Sequence[Obstacle], capsules: list[int],
+                           means: FloatArray, covs: FloatArray, radii: FloatArray
+                           ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64]]:
+        """The obstacles as spheres: the spheres, then per capsule obstacle and movable link a
+        stand-in at the point of its axis closest to the link (paired with that link only),
+        with the capsule's covariance (docs/maths.md, "Capsule obstacles"). Returns the
+        spheres' means, covariances, radii, owner links (-1: any) and input obstacles."""
+        robot = self.robot
+        ci = np.array(capsules, dtype=np.int64)
+        si = np.array([i for i in range(len(obstacles)) if obstacles[i].half_segment is None], dtype=np.int64)
+        a, b = capsule_endpoints(oMi, robot._cap_joint, robot._cap_ends_joint)
+        half = np.array([obstacles[i].half_segment for i in capsules])
+        off, own, which = capsule_obstacle_centres(a, b, robot._cap_movable, means[ci], half)
+        src = ci[which]
+        part_means = means[src].copy()
+        part_means[:, :3] += off
+        return (np.concatenate((means[si], part_means)), np.concatenate((covs[si], covs[src])),
+                np.concatenate((radii[si], radii[src])), np.concatenate((np.full(len(si), -1, dtype=np.int64), own)),
+                np.concatenate((si, src)))
+
     def _extra_rows(self, q: FloatArray, J_world: FloatArray, oMi: FloatArray
                     ) -> tuple[FloatArray, FloatArray, tuple[tuple[str, int], ...]]:
         """The rows of the environment and the user constraints at ``q``, stacked, and their
@@ -425,10 +446,15 @@ class SafetyFilter:
                 covs *= np.array([ob.belief.calibration for ob in obstacles])[:, None, None]
         else:
             means, covs, radii = np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros(0)
+        capsules = [i for i, ob in enumerate(obstacles) if ob.half_segment is not None]
+        if capsules:  # each capsule obstacle becomes one stand-in sphere per link
+            means, covs, radii, owner, part_of = self._capsule_stand_ins(oMi, obstacles, capsules, means, covs, radii)
+        else:
+            owner, part_of = np.full(len(radii), -1, dtype=np.int64), None
         # every pair, the self-collision rows and the box bounds in one compiled call (obstacles
         # are validated at construction; the kernel reads the means' first 3 columns)
         jj, p, d_s, J, self_G, self_h, lb, ub, int_diag, float_diag = _pairs_rows_bounds(
-            oMi, J_world, means, radii, qv, *self._step_tables)
+            oMi, J_world, means, radii, qv, *self._step_tables, owner)
         if self._extra:
             extra_G, extra_h, blocks = self._extra_rows(qv, J_world, oMi)
             self_lin_G, self_lin_h = np.vstack((self_G, extra_G)), np.concatenate((self_h, extra_h))
@@ -459,7 +485,7 @@ class SafetyFilter:
         t3 = time.perf_counter()
         return _StepArrays(qv, un, nominal_valid, W, lb, ub, means, covs, (jj, p, d_s, J, int_diag, float_diag), rows,
                            self_G, self_h, extra_G, extra_h, blocks, P_cost, q_cost, G, h, cones,
-                           self._capsule_links, (t0, t1, t2, t3))
+                           self._capsule_links, part_of, (t0, t1, t2, t3))
 
     # ----------------------------------------------------------------- warm-up
     def warmup(self) -> dict[str, int]:
