@@ -81,7 +81,8 @@ def test_compiled_contacts_equal_coal_distances_and_their_rows_a_finite_differen
                 assert d_k == pytest.approx(ref, abs=1e-6)
                 checked += 1
         # the reference of the numpy contacts (half-spaces) and of Coal's witness (boxes)
-        ref_c = shape.contacts(kin.a, kin.b, panda.capsule_radius, use, np.inf)
+        ref_c = (shape.coal_contacts if isinstance(shape, Box) else shape.contacts)(kin.a, kin.b, panda.capsule_radius,
+                                                                                    use, np.inf)
         if not isinstance(shape, Box):
             np.testing.assert_allclose(ref_c.distance, d, atol=1e-12)
         else:

@@ -132,12 +132,30 @@ def assert_config_error(path: Path, key: str, *problem: str) -> None:
         (("[task]", '[filter]\nambiguity = "wide"\n[task]'), "filter.ambiguity", "expected one of"),
         (("[task]", '[tracker]\npredict = "later"\n[task]'), "tracker.predict", "expected one of"),
         (("[task]", "[tracker]\naccel_psd = 1.0\nQ = 1\n[task]"), "tracker.Q", "at most one"),
+        (("[task]", '[[environment]]\ntype = "cone"\n[task]'), "environment[0]", "type must be one of"),
+        (("[task]", '[[environment]]\ntype = "box"\ncenter = [0, 0, 0]\nhalf_extents = [1, 0, 1]\n[task]'),
+         "environment[0]", "half_extents must be positive"),
+        (("[task]", '[[environment]]\ntype = "halfspace"\nnormal = [0, 0, 1]\nheight = 0.0\n[task]'),
+         "environment[0]", "unknown key(s) ['height']"),
+        (("radius = 0.05", "radius = 0.05\nhalf_segment = [0.1, 0.0]"), "obstacles[0].half_segment",
+         "expected 3 numbers"),
     ],
 )
 def test_bad_files_name_file_key_and_problem(tmp_path: Path, edit: tuple[str, str], key: str, problem: str) -> None:
     old, new = edit
     assert old in GOOD
     assert_config_error(write(tmp_path, GOOD.replace(old, new, 1)), key, problem)
+
+
+def test_a_cell_with_static_solids_and_a_capsule_obstacle() -> None:
+    from wbsafe.environment import Box, HalfSpace, StaticCapsule
+
+    sc = load_scenario("panda-table-shelf")
+    kinds = [type(s) for s in sc.environment]
+    assert kinds.count(HalfSpace) == 2 and kinds.count(Box) == 2 and kinds.count(StaticCapsule) == 1
+    halves = sc.obstacle_half_segments
+    assert halves[0] is None and np.allclose(halves[1], [0.0, 0.13, 0.0])
+    assert sc.filter.kwargs()["environment_margin"] == pytest.approx(0.01)
 
 
 def test_missing_required_keys(tmp_path: Path) -> None:

@@ -236,3 +236,33 @@ def test_wbsafe_run_step_limit_and_unset(tmp_path: Path) -> None:
     argv = ["run", "paper-ur3-released", "--time-limit", "0.05", "--quiet", "--json", str(out), "--exit-zero"]
     assert main(argv) == 0
     assert json.loads(out.read_text())["row"]["n_steps"] == 12  # ceil(0.05 s * 240 Hz)
+
+
+def test_static_solids_are_truth_for_the_collision_check_and_kept_by_the_filter(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A target inside a table top: the unfiltered controller drives a link into the table
+    (the true meshes touch it: a collision), the filter keeps every link its margin away."""
+    text = """
+    name = "into-the-table"
+    robot = "panda"
+    time_limit = 3.0
+    [task]
+    target = [0.5, 0.0, 0.12]
+    [[environment]]
+    type = "box"
+    center = [0.55, 0.0, 0.1]
+    half_extents = [0.2, 0.3, 0.1]
+    [filter]
+    environment_margin = 0.02
+    """
+    import textwrap
+
+    path = tmp_path / "into-the-table.toml"
+    path.write_text(textwrap.dedent(text))
+    sc = load_scenario(path)
+    hit = run_trial(sc, method="none", seed=0)
+    assert hit.outcome == "collision" and hit.to_row()["min_environment_distance"] <= 0.0
+    kept = run_trial(sc, method="nominal", seed=0)
+    assert kept.outcome == "stuck"  # the target is inside the table
+    d = kept.to_row()["min_environment_distance"]
+    assert 0.02 - 5e-3 <= d < 0.05  # the margin (up to the discrete step), and pressed against it
+    assert np.isfinite(kept.environment_distance).all() and kept.min_distance == pytest.approx(d)

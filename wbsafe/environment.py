@@ -15,9 +15,11 @@ geometry"). Shapes:
   (the distance of a capsule to a half-space is the smaller of its two ends', so the two
   rows together are exact);
 - :class:`StaticCapsule` (a post, a bar, a pipe): closed-form segment-segment distance;
-- :class:`Box` and :class:`ConvexMesh` (a shelf board, a fixture): Coal's distance between
-  the link capsule and the shape, the contact point the capsule axis point closest to
-  Coal's witness point on the shape.
+- :class:`Box` (a table top, a shelf board): compiled; the box's signed distance is convex
+  along the capsule's axis, so a golden-section search finds the closest axis point (Coal's
+  capsule-box distance is its reference in the tests);
+- :class:`ConvexMesh` (a fixture): Coal's distance between the link capsule and the hull,
+  the contact point the capsule axis point closest to Coal's witness point on the hull.
 
 Every shape also gives its Coal geometry and placement (:meth:`coal_object`), with which the
 trial runner measures the robot's true (mesh) distance to it, and a mesh for drawing.
@@ -505,6 +507,19 @@ class Box(_CoalShape):
         object.__setattr__(self, "half_extents", h)
         object.__setattr__(self, "rotation", R)
         self._setup_coal(coal.Box(*(2.0 * h)), R, c, float(np.linalg.norm(h)))
+        none3, none = np.zeros((0, 3)), np.zeros(0)
+        object.__setattr__(self, "_tables", (none3, none, none3, none3, none, c[None], R[None], h[None]))
+
+    def contacts(self, a: FloatArray, b: FloatArray, radius: FloatArray, use: NDArray[np.bool_],
+                 max_distance: float) -> Contacts:
+        """Compiled (:func:`primitive_contacts`); :meth:`coal_contacts` is its reference."""
+        t = self._tables  # type: ignore[attr-defined]
+        return Contacts(*primitive_contacts(a, b, radius, use, *t, float(max_distance)))  # type: ignore[call-arg]
+
+    def coal_contacts(self, a: FloatArray, b: FloatArray, radius: FloatArray, use: NDArray[np.bool_],
+                      max_distance: float) -> Contacts:
+        """The contacts from Coal's capsule-box distance (the reference of :meth:`contacts`)."""
+        return _CoalShape.contacts(self, a, b, radius, use, max_distance)
 
     def mesh(self) -> tuple[FloatArray, IntArray]:
         s = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)

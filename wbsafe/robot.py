@@ -794,6 +794,7 @@ class KinematicState:
         radii: Any,
         max_distance: float = np.inf,
         include_fixed: bool = True,
+        owner: Any = None,
     ) -> ObstaclePairs:
         """Every capsule–sphere pair at once.
 
@@ -802,6 +803,8 @@ class KinematicState:
             radii: (m,) obstacle radii [m].
             max_distance: keep only pairs with surface distance below this [m].
             include_fixed: keep capsules on the fixed base (zero Jacobian).
+            owner: (m,) per sphere the one capsule it is paired with (-1: every capsule;
+                default: all -1), as for the stand-ins of capsule obstacles.
 
         Returns:
             :class:`ObstaclePairs`, ordered capsule-major.
@@ -817,7 +820,8 @@ class KinematicState:
         return ObstaclePairs(
             *obstacle_pair_arrays(
                 self.a, self.b, robot.capsule_radius, use, C, Rr, float(max_distance), self.J_world,
-                robot._cap_support, np.full(Rr.shape[0], -1, dtype=np.int64),
+                robot._cap_support,
+                np.full(Rr.shape[0], -1, dtype=np.int64) if owner is None else np.asarray(owner, dtype=np.int64),
             )
         )
 

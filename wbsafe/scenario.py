@@ -30,8 +30,13 @@ The layout (defaults in brackets)::
 
     [[obstacles]]                      # any number; radius [m] and a motion model
     radius = 0.05
+    half_segment = [0.15, 0.0, 0.0]    # [none: a sphere] a capsule: centre to one end [m]
     motion = "constant-velocity"       # see wbsafe.sim.motion for each model's keys
     through = [...]                    # ...its parameters, in the same table
+    [[environment]]                    # static known solids, any number (wbsafe.environment)
+    type = "halfspace"                 # "halfspace": normal, offset | "box": center,
+    normal = [0, 0, 1]                 #   half_extents, rotation (3x3) or rpy [rad] |
+    offset = 0.0                       #   "capsule": a, b, radius | "convex": vertices
 
     [sensor]   rate [50 Hz], noise_std [0.05 m], dropout_prob [0], outlier_prob [0],
                outlier_magnitude [5 sigmas], latency [0 periods], freeze_after [never],
@@ -42,7 +47,8 @@ The layout (defaults in brackets)::
                burst_factor [3], occlusion [true] (see wbsafe.sim.sensors.CameraSensor)
     [filter]   method ["drcbf-tight"; "none": unfiltered], alpha, eps, kappa, margin,
                influence_distance, solver, ambiguity, tail,
-               geometry ["capsules" | "link-points"], points [link names], point_at ["origin" | "com"]
+               geometry ["capsules" | "link-points"], points [link names], point_at ["origin" | "com"],
+               environment_margin [0.01 m], environment_alpha [alpha]: the static solids' rows
     [nominal]  controller ["mink" | "placo" | "pinv"], gain [3.0 1/s]
     [tracker]  accel_psd [m^2/s^3, continuous] | accel_std [m/s^2, per prediction] |
                process_std (Q = std^2 I6 per prediction) | Q (6x6 per prediction) [accel_psd 1.0],
@@ -138,11 +144,13 @@ class Target:
 
 @dataclass(frozen=True)
 class ObstacleSpec:
-    """An obstacle sphere: radius [m] and a motion model (kind and validated parameters)."""
+    """An obstacle: radius [m], a motion model of its centre (kind and validated
+    parameters), and for a capsule the vector from the centre to one end of its axis [m]."""
 
     radius: float
     motion: str
     params: Mapping[str, Any]
+    half_segment: tuple[float, float, float] | None = None
 
     def make_motion(self) -> MotionModel:
         """A fresh motion model (call :meth:`~wbsafe.sim.motion.MotionModel.reset` before use)."""
@@ -222,6 +230,8 @@ class FilterSpec:
     geometry: str | None = None
     points: tuple[str, ...] | None = None
     point_at: str | None = None
+    environment_margin: float | None = None
+    environment_alpha: float | None = None
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :class:`~wbsafe.filter.SafetyFilter` (besides ``method``)."""
@@ -308,6 +318,7 @@ class Scenario:
     robot: str
     targets: tuple[Target, ...]
     obstacles: tuple[ObstacleSpec, ...]
+    environment: tuple[Any, ...] = ()
     description: str = ""
     seed_key: str = ""
     ee_frame: str | None = None
@@ -339,6 +350,11 @@ class Scenario:
     def obstacle_radii(self) -> np.ndarray:
         """(m,) obstacle radii [m]."""
         return np.array([o.radius for o in self.obstacles], dtype=float)
+
+    @property
+    def obstacle_half_segments(self) -> list[np.ndarray | None]:
+        """Per obstacle, its capsule's half segment (3,) [m], or None for a sphere."""
+        return [None if o.half_segment is None else np.array(o.half_segment) for o in self.obstacles]
 
     @property
     def stream_key(self) -> str:
@@ -599,6 +615,7 @@ def _check_targets(
 # ------------------------------------------------------------------------ sections
 _TOP_KEYS = (
     "name",
+    "environment",
     "description",
     "seed_key",
     "robot",
@@ -659,12 +676,34 @@ def _parse_obstacles(file: Path | str, data: Any) -> tuple[ObstacleSpec, ...]:
         if not _is_number(r) or not math.isfinite(float(r)) or float(r) <= 0:
             raise _err(file, f"{key}.radius", f"expected a positive length [m], got {r!r}")
         kind = _string(file, f"{key}.motion", ob["motion"])
-        params = {k: v for k, v in ob.items() if k not in ("radius", "motion")}
+        params = {k: v for k, v in ob.items() if k not in ("radius", "motion", "half_segment")}
+        half: tuple[float, float, float] | None = None
+        if "half_segment" in ob:
+            hs = _floats(file, f"{key}.half_segment", ob["half_segment"], 3)
+            half = (hs[0], hs[1], hs[2])
         try:
             values = check_motion_params(kind, params)
         except MotionParamError as e:
             raise _err(file, f"{key}.{e.key}", e.problem) from None
-        out.append(ObstacleSpec(float(r), kind, values))
+        out.append(ObstacleSpec(float(r), kind, values, half))
+    return tuple(out)
+
+
+def _parse_environment(file: Path | str, data: Any) -> tuple[Any, ...]:
+    from wbsafe.environment import shape_from_dict
+    from wbsafe.exceptions import ParameterError, ShapeError
+
+    if not isinstance(data, list):
+        raise _err(file, "environment", f"expected a list of tables ([[environment]]), got {data!r}")
+    out = []
+    for i, entry in enumerate(data):
+        key = f"environment[{i}]"
+        if not isinstance(entry, dict):
+            raise _err(file, key, f"expected a table, got {entry!r}")
+        try:
+            out.append(shape_from_dict(entry, key))
+        except (ParameterError, ShapeError) as e:
+            raise _err(file, key, str(e).removeprefix(f"{key}: ")) from None
     return tuple(out)
 
 
@@ -747,6 +786,12 @@ def _parse_filter(file: Path | str, data: Any) -> FilterSpec:
                        else _number(file, "filter.kappa", tbl["kappa"], low=0.0, unit="or 'auto'"))
     if "margin" in tbl:
         kw["margin"] = _number(file, "filter.margin", tbl["margin"], low=0.0, unit="m")
+    if "environment_margin" in tbl:
+        kw["environment_margin"] = _number(file, "filter.environment_margin", tbl["environment_margin"], low=0.0,
+                                           unit="m")
+    if "environment_alpha" in tbl:
+        kw["environment_alpha"] = _number(file, "filter.environment_alpha", tbl["environment_alpha"], low=0.0,
+                                          low_open=True, unit="1/s")
     if "influence_distance" in tbl:
         kw["influence_distance"] = _number(
             file, "filter.influence_distance", tbl["influence_distance"], low=0.0, low_open=True, unit="m"
@@ -887,6 +932,7 @@ def parse_scenario(
     coll = _number(file, "collision_threshold", data.get("collision_threshold", 0.0), low=0.0, unit="m")
     targets = _parse_task(file, data["task"])
     obstacles = _parse_obstacles(file, data.get("obstacles", []))
+    environment = _parse_environment(file, data.get("environment", []))
     sensor = _parse_sensor(file, data.get("sensor", {}), control_rate)
     filt = _parse_filter(file, data.get("filter", {}))
     nominal = _parse_nominal(file, data.get("nominal", {}), 1.0 / control_rate)
@@ -939,6 +985,7 @@ def parse_scenario(
         robot=robot_name,
         targets=targets,
         obstacles=obstacles,
+        environment=environment,
         description=description,
         seed_key=seed_key,
         ee_frame=ee_frame,

@@ -32,7 +32,7 @@ import json
 import math
 import time
 import weakref
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
@@ -41,12 +41,14 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from wbsafe.barriers import Barrier, NominalBarrier, PairGeometry
+from wbsafe.environment import StaticCapsule
 from wbsafe.estimation import ObstacleTracker, TrackStatus
 from wbsafe.exceptions import ParameterError
 from wbsafe.experiments import metrics
 from wbsafe.filter import FilterStatus, Obstacle, SafetyFilter
+from wbsafe.geometry import capsule_obstacle_centres
 from wbsafe.nominal import NominalController, make_nominal
-from wbsafe.robot import Robot
+from wbsafe.robot import KinematicState, Robot
 from wbsafe.scenario import NOMINAL_NAMES, SIM_MODES, UNFILTERED, Scenario, load_scenario
 from wbsafe.sim.kinematic import Simulator, make_simulator
 from wbsafe.sim.sensors import CameraReading, CameraSensor, PositionSensor
@@ -171,8 +173,62 @@ class GroundTruthDistance:
         return D
 
 
+    def shape_distances(self, q: FloatArray, kin: KinematicState, shapes: Sequence[Any],
+                        use: NDArray[np.bool_]) -> FloatArray:
+        """(L, S) distances at ``q`` between the links (rows of ``robot.capsules`` where
+        ``use``; inf elsewhere) and solids ``shapes`` (:mod:`wbsafe.environment`), with the
+        rule of :meth:`distances` at one threshold: the capsule's contact distance bounds the
+        link's from below, and below ``exact_distance`` Coal's link-geometry distance (the
+        hull first, the mesh where the hull is closer than ``exact_distance``) replaces it.
+        So values below ``exact_distance`` are the true ones, the others lower bounds (a
+        cell keeps many links within ``bound_distance`` of its solids at every step)."""
+        coal, robot = self._coal, self.robot
+        L = len(robot.capsules)
+        D = np.full((L, len(shapes)), np.inf)
+        placed = False
+        for si, shape in enumerate(shapes):
+            c = shape.contacts(kin.a, kin.b, robot.capsule_radius, use, self.bound_distance)
+            np.minimum.at(D[:, si], c.capsule, c.distance)
+            rows = np.nonzero(D[:, si] < self.exact_distance)[0]
+            if not len(rows):
+                continue
+            if not placed:
+                pin.updateGeometryPlacements(robot.model, robot.data, robot.collision_model, robot.collision_data, q)
+                placed = True
+            geom, R, t = shape.coal_object()
+            T2 = coal.Transform3s(R, t)
+            oMg = robot.collision_data.oMg
+            for k in rows.tolist():
+                best = np.inf
+                for gi, g, hull in self.geoms[k]:
+                    M = oMg[gi]
+                    T1 = coal.Transform3s(M.rotation, M.translation)
+                    d = self._distance(hull, T1, geom, T2) if hull is not None else -np.inf
+                    if d < self.exact_distance:
+                        d = self._distance(g, T1, geom, T2)
+                    best = min(best, d)
+                D[k, si] = best
+        return D
+
+
 _KEEP_ALIVE: list[Any] = []
 _GEOMETRY_CACHE: weakref.WeakKeyDictionary[Robot, list[list[tuple[int, Any, Any]]]] = weakref.WeakKeyDictionary()
+
+
+def _stand_ins(kin: KinematicState, P: FloatArray, V: FloatArray, radii: FloatArray,
+              halves: Sequence[FloatArray | None]) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+    """The obstacles as the filter sees them at the state ``P``, ``V``: the spheres, then
+    per capsule obstacle and movable link its stand-in sphere at the axis point closest to
+    the link (:meth:`SafetyFilter._capsule_stand_ins`, here from the true state). Returns
+    centres, velocities, radii and owner links (-1: any)."""
+    robot = kin.robot
+    si = [j for j, h in enumerate(halves) if h is None]
+    ci = [j for j, h in enumerate(halves) if h is not None]
+    off, own, which = capsule_obstacle_centres(kin.a, kin.b, ~robot.capsule_fixed, P[ci],
+                                               np.array([halves[j] for j in ci]))
+    src = np.array(ci, dtype=np.int64)[which]
+    return (np.concatenate((P[si], P[src] + off)), np.concatenate((V[si], V[src])),
+            np.concatenate((radii[si], radii[src])), np.concatenate((np.full(len(si), -1, dtype=np.int64), own)))
 
 
 def _link_geometries(robot: Robot) -> list[list[tuple[int, Any, Any]]]:
@@ -268,9 +324,11 @@ class TrialResult:
         outcome: ``"success"``, ``"collision"`` or ``"stuck"``.
         n_steps: control steps applied; duration: ``n_steps dt`` [s].
         time_to_goal: time of success [s] (NaN otherwise).
-        min_distance: smallest true link-obstacle distance over the trial [m] (inf without
+        min_distance: smallest true link-obstacle or link-solid distance over the trial [m] (inf without
             obstacles); min_distance_link: its link.
-        times: (T,) [s]; link_distance: (T, L) per-link minimum over obstacles [m];
+        times: (T,) [s]; link_distance: (T, L) per-link minimum over obstacles and the static
+            solids [m]; environment_distance: (T,) smallest link-solid distance [m] (inf:
+            no solids; the links on the fixed base are not checked, they are mounted on it);
             ee_path: (T, 3) [m]; path_length: [m].
         status_counts: filter statuses over the control steps (``passthrough`` counts the
             solved steps where ``u_nom`` was already safe, not also ``solved``).
@@ -308,6 +366,7 @@ class TrialResult:
     link_names: tuple[str, ...]
     times: FloatArray
     link_distance: FloatArray
+    environment_distance: FloatArray
     ee_path: FloatArray
     path_length: float
     status_counts: dict[str, int]
@@ -371,6 +430,8 @@ class TrialResult:
             "targets_reached": self.targets_reached,
             "min_distance": self.min_distance,
             "min_distance_link": self.min_distance_link,
+            "min_environment_distance": float(np.min(self.environment_distance))
+            if self.environment_distance.size else math.inf,
             "path_length": self.path_length,
             "cbf_violation_fraction": self.cbf_violation_fraction,
             "cbf_violation_active_fraction": self.cbf_violation_active_fraction,
@@ -486,6 +547,11 @@ def run_trial(
     m = len(sc.obstacles)
     radii = sc.obstacle_radii
     fkw = {**sc.filter.kwargs(), **dict(params or {})}
+    if sc.environment:
+        fkw.setdefault("environment", sc.environment)
+    halves = sc.obstacle_half_segments
+    capsule_obs = [j for j, h in enumerate(halves) if h is not None]
+    sphere_obs = np.array([j for j, h in enumerate(halves) if h is None], dtype=np.int64)
     sf: SafetyFilter | None = None
     if method != UNFILTERED:
         sf = SafetyFilter(robot, method=method, **fkw)
@@ -522,8 +588,10 @@ def run_trial(
     camera = isinstance(sensor, CameraSensor)
 
     truth = GroundTruthDistance(robot, exact_distance=exact_distance)
+    moving = ~robot.capsule_fixed  # the links mounted on the fixed base are not checked against the cell
     n_max = sc.n_steps
     T_cap = n_max + 1
+    env_d = np.full(T_cap, np.inf)
     L = len(robot.capsules)
     link_names = tuple(c.link for c in robot.capsules)
     filter_robot = sf.robot if sf is not None else robot  # link-points: the points, not the capsules
@@ -565,11 +633,21 @@ def run_trial(
         td = time.perf_counter()
         if m:
             cp = kin.obstacle_pairs(P, radii)
-            link_d[k] = truth.distances(q, P, radii, cp).min(axis=1)
+            if len(sphere_obs):
+                link_d[k] = truth.distances(q, P[sphere_obs], radii[sphere_obs],
+                                            kin.obstacle_pairs(P[sphere_obs], radii[sphere_obs])).min(axis=1)
+            if capsule_obs:
+                bars = [StaticCapsule(P[j] - halves[j], P[j] + halves[j], radii[j]) for j in capsule_obs]
+                all_links = np.ones(L, dtype=bool)
+                link_d[k] = np.minimum(link_d[k], truth.shape_distances(q, kin, bars, all_links).min(axis=1))
+        if sc.environment:
+            d_env = truth.shape_distances(q, kin, sc.environment, moving).min(axis=1)
+            env_d[k] = float(d_env.min())
+            link_d[k] = np.minimum(link_d[k], d_env)
         t_dist.append(time.perf_counter() - td)
 
         # ---- outcome checks at this state
-        if m and float(np.min(link_d[k])) <= sc.collision_threshold:
+        if (m or sc.environment) and float(np.min(link_d[k])) <= sc.collision_threshold:
             outcome = "collision"
         elif float(np.linalg.norm(ee - target_pos[tgt_i])) <= sc.success_tolerance:
             tgt_i += 1
@@ -588,7 +666,7 @@ def run_trial(
             idx: list[int] = []
             if oracle:
                 for j in range(m):
-                    obstacles.append(Obstacle.known(P[j], radii[j], V[j]))
+                    obstacles.append(Obstacle.known(P[j], radii[j], V[j], halves[j]))
                     idx.append(j)
                 track_labels += ["oracle"] * m
             elif m:
@@ -613,7 +691,7 @@ def run_trial(
                     R_j = rd.R[j] if isinstance(rd, CameraReading) and has else None
                     b = trk.update(y if has else None, R_j)
                     track_labels.append(str(trk.last_status))
-                    obstacles.append(Obstacle.from_belief(b, radii[j]))
+                    obstacles.append(Obstacle.from_belief(b, radii[j], halves[j]))
                     idx.append(j)
             for ob, j in zip(obstacles, idx, strict=True):
                 est[k, j] = ob.position
@@ -637,11 +715,17 @@ def run_trial(
 
             # ---- the CBF condition under the true obstacle state, on the filter's own geometry
             if m:
-                fp = cp if filter_robot is robot else filter_robot.kinematics(q).obstacle_pairs(P, radii)
+                fk = kin if filter_robot is robot else filter_robot.kinematics(q)
+                if capsule_obs:  # the capsules' stand-ins at the true state, as the filter builds them
+                    Pt, Vt, Rt, owner = _stand_ins(fk, P, V, radii, halves)
+                    fp = fk.obstacle_pairs(Pt, Rt, owner=owner)
+                else:
+                    Pt, Vt = P, V
+                    fp = cp if filter_robot is robot else fk.obstacle_pairs(P, radii)
                 sel = (fp.distance <= influence) & ~filter_fixed[fp.capsule]
                 if sel.any():
                     geom = PairGeometry.trusted(fp.p[sel], fp.J[sel], fp.d_s[sel], fp.obstacle[sel])
-                    G = barrier.G(u, geom, P[fp.obstacle[sel]], V[fp.obstacle[sel]])
+                    G = barrier.G(u, geom, Pt[fp.obstacle[sel]], Vt[fp.obstacle[sel]])
                     gmax[k] = float(np.max(G))
                     viol[k] = gmax[k] > G_TOL
 
@@ -677,7 +761,7 @@ def run_trial(
 
     T = k + 1
     link_d = link_d[:T]
-    if m:
+    if m or sc.environment:
         per_link_min = link_d.min(axis=0)
         li = int(np.argmin(per_link_min))
         min_d, min_link = float(per_link_min[li]), link_names[li]
@@ -703,6 +787,7 @@ def run_trial(
         link_names=link_names,
         times=dt * np.arange(T, dtype=np.float64),
         link_distance=link_d,
+        environment_distance=env_d[:T],
         ee_path=ee_path[:T],
         path_length=metrics.path_length(ee_path[:T]),
         status_counts=metrics.count(statuses, STATUS_KEYS),
