@@ -15,6 +15,11 @@ positions, mink's ``solve_ik`` with its ``CollisionAvoidanceLimit`` runs its own
 loop *interleaved* with each method's (one mink step after each filter step), and the
 ratio ``mink median / filter median`` of that run is printed.
 
+``--cells none,cell`` times every method also in a cell: the scene with a table under the
+sweep and two walls beside it (:func:`cell_environment`), static solids the filter keeps
+every link from (``SafetyFilter(environment=...)``), each within a few centimetres of the
+sweep so that their rows are present in most steps.
+
 Machines are noisy: a burst of load that hits the filter's loop but not mink's (or the
 reverse) would skew a ratio of two loops run one after the other; interleaved, both see
 the same noise. Compare ratios, not absolute numbers across machines.
@@ -109,6 +114,30 @@ def record_scene(robot: Robot, n_obstacles: int, steps: int, seed: int = 0, dt: 
     return BenchScene(robot, q_ref, qdot_ref, beliefs, centres, radius, dt)
 
 
+#: ``--cells`` choices: the scene alone, or in a cell of three static solids.
+CELLS = ("none", "cell")
+
+
+def cell_environment(scene: BenchScene, gap: float = 0.03) -> list[Any]:
+    """A table and two walls around the scene's sweep: a half-space ``gap`` [m] below the
+    lowest point of any movable capsule along the reference path, and two vertical
+    half-spaces ``gap`` beyond its largest x and its smallest y."""
+    from wbsafe.environment import HalfSpace
+
+    robot = scene.robot
+    use = ~robot.capsule_fixed
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for q in scene.q_ref[:: max(1, len(scene.q_ref) // 200)]:
+        kin = robot.kinematics(q)
+        ends = np.concatenate([kin.a[use], kin.b[use]])
+        r = np.concatenate([robot.capsule_radius[use]] * 2)[:, None]
+        lo = np.minimum(lo, (ends - r).min(axis=0))
+        hi = np.maximum(hi, (ends + r).max(axis=0))
+    return [HalfSpace([0.0, 0.0, 1.0], lo[2] - gap), HalfSpace([-1.0, 0.0, 0.0], -(hi[0] + gap)),
+            HalfSpace([0.0, 1.0, 0.0], lo[1] - gap)]
+
+
 def _stats(x: Sequence[float]) -> dict[str, float]:
     a = np.asarray(x) * 1e6
     return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "mean_us": float(np.mean(a))}
@@ -155,21 +184,22 @@ class MinkPeer:
         return elapsed
 
 
-def time_filter(scene: BenchScene, method: str, warmup: int = 50, peer: MinkPeer | None = None) -> dict[str, Any]:
+def time_filter(scene: BenchScene, method: str, warmup: int = 50, peer: MinkPeer | None = None,
+                environment: Sequence[Any] = ()) -> dict[str, Any]:
     """Run ``SafetyFilter.solve`` in closed loop on ``scene`` and time every step.
 
     The nominal command tracks the reference (``qdot_ref + 2 (q_ref - q)``); the filtered
     command is integrated (``q += u dt``). ``warmup`` untimed steps run first (JIT, caches).
     With ``peer``, mink's loop runs interleaved, one step after each filter step, from the
     start of the scene; its step times are returned as ``mink`` and the ratio of medians as
-    ``mink_ratio``.
+    ``mink_ratio``. ``environment``: static solids given to the filter.
     """
     import pinocchio as pin
 
     robot = scene.robot
     from wbsafe.filter import SafetyFilter
 
-    f = SafetyFilter(robot, method=method)
+    f = SafetyFilter(robot, method=method, environment=environment)
     T = len(scene.q_ref)
     for i in range(min(warmup, T)):
         f.solve(scene.q_ref[i], scene.qdot_ref[i], scene.obstacles[i])
@@ -248,7 +278,8 @@ def memory_check(robot: Robot, steps: int, method: str = "drcbf-tight", n_obstac
 
 
 def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[str], steps: int,
-              mink: bool = True, progress: bool = True, interleave: bool = True) -> dict[str, Any]:
+              mink: bool = True, progress: bool = True, interleave: bool = True,
+              cells: Sequence[str] = ("none",)) -> dict[str, Any]:
     """The whole benchmark; returns the JSON-able report.
 
     ``interleave``: mink's loop runs step by step beside each method's (the default: both
@@ -273,11 +304,15 @@ def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[st
             scene = record_scene(robot, m, steps)
             peer = MinkPeer(scene) if mink and interleave else None
             rows = []
-            for method in methods:
-                r = time_filter(scene, method, peer=peer)
+            env = cell_environment(scene) if "cell" in cells else []
+            runs = [(method, cell) for method in methods for cell in cells]
+            for method, cell in runs:
+                r = time_filter(scene, method, peer=peer, environment=env if cell == "cell" else ())
+                r["cell"] = cell
                 rows.append(r)
                 if progress:
-                    line = (f"[bench]   {method:13s} median {r['step']['median_us']:7.1f} us  "
+                    label = method if cell == "none" else f"{method}+cell"
+                    line = (f"[bench]   {label:18s} median {r['step']['median_us']:7.1f} us  "
                             f"p99 {r['step']['p99_us']:7.1f} us  active {r['active_share']:.0%}")
                     if peer is not None:
                         line += (f"  | mink (interleaved) median {r['mink']['median_us']:7.1f} us  "
@@ -298,9 +333,9 @@ def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[st
 def format_table(report: dict[str, Any]) -> str:
     """A Markdown table of a :func:`run_bench` report."""
     lines = [
-        "| robot | spheres | method | step median [µs] | p99 [µs] | kin [µs] | geom [µs] | assembly [µs] | "
+        "| robot | spheres | cell | method | step median [µs] | p99 [µs] | kin [µs] | geom [µs] | assembly [µs] | "
         "solve [µs] | active [% of steps] | mink median [µs] | mink / filter |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for e in report["results"]:
         for r in e["methods"]:
@@ -308,7 +343,8 @@ def format_table(report: dict[str, Any]) -> str:
             peer = r.get("mink") or e.get("mink", {}).get("step", {})
             mk = peer.get("median_us", float("nan"))
             lines.append(
-                f"| {e['robot']} | {e['obstacles']} | {r['method']} | {r['step']['median_us']:.0f} | "
+                f"| {e['robot']} | {e['obstacles']} | {r.get('cell', 'none')} | {r['method']} | "
+                f"{r['step']['median_us']:.0f} | "
                 f"{r['step']['p99_us']:.0f} | {r['kinematics']['median_us']:.0f} | {r['geometry']['median_us']:.0f} | "
                 f"{r['assembly']['median_us']:.0f} | {r['solve']['median_us']:.0f} | {r['active_share']:.0%} | "
                 f"{mk:.0f} | {r.get('mink_ratio', float('nan')):.2f} |"
@@ -324,8 +360,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if unknown:
         print(f"wbsafe bench: unknown method(s) {unknown}; expected some of {METHODS}", file=sys.stderr)
         return 2
+    cells = [s for s in args.cells.split(",") if s]
+    if not cells or set(cells) - set(CELLS):
+        print(f"wbsafe bench: --cells takes some of {list(CELLS)}; got {args.cells!r}", file=sys.stderr)
+        return 2
     report = run_bench(robots, counts, methods, args.steps, mink=not args.no_mink,
-                       interleave=args.mink_timing == "interleaved")
+                       interleave=args.mink_timing == "interleaved", cells=cells)
     if args.memory:
         print(f"[bench] memory: {args.memory} steps of drcbf-tight on {robots[-1]} with 7 spheres ...", flush=True)
         from wbsafe.robot import Robot
@@ -357,6 +397,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated methods (default: all)")
     p.add_argument("--steps", type=int, default=2000, help="timed steps per configuration (default: 2000)")
     p.add_argument("--no-mink", action="store_true", help="skip the mink comparison")
+    p.add_argument("--cells", default="none", help="comma-separated: none (the scene alone), cell (with a table "
+                   "and two walls, see cell_environment); each method runs in each (default: none)")
     p.add_argument("--mink-timing", choices=["interleaved", "separate"], default="interleaved",
                    help="mink's loop step by step beside each method's (default), or alone after them")
     p.add_argument("--memory", type=int, default=0, metavar="STEPS",

@@ -341,7 +341,7 @@ def primitive_rows(
     return contact_rows(p, n, kk, d, J_world, support, alpha, margin)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class HalfSpace:
     """The solid ``{x : normal . x <= offset}``: ``normal`` points out of it into free space.
 
@@ -356,7 +356,12 @@ class HalfSpace:
     normal: FloatArray
     offset: float
 
-    def __post_init__(self) -> None:
+    def __init__(self, normal: ArrayLike, offset: float) -> None:
+        object.__setattr__(self, "normal", normal)
+        object.__setattr__(self, "offset", offset)
+        self._validate()
+
+    def _validate(self) -> None:
         n = _vec3(self.normal, "normal", "HalfSpace")
         norm = float(np.linalg.norm(n))
         if norm < 1e-9:
@@ -390,7 +395,7 @@ class HalfSpace:
         return c + corners @ R.T, np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int64)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class StaticCapsule:
     """A capsule fixed in the world: segment ``a``-``b`` [m] swept by a sphere of ``radius`` [m]."""
 
@@ -398,7 +403,13 @@ class StaticCapsule:
     b: FloatArray
     radius: float
 
-    def __post_init__(self) -> None:
+    def __init__(self, a: ArrayLike, b: ArrayLike, radius: float) -> None:
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "radius", radius)
+        self._validate()
+
+    def _validate(self) -> None:
         object.__setattr__(self, "a", _vec3(self.a, "a", "StaticCapsule"))
         object.__setattr__(self, "b", _vec3(self.b, "b", "StaticCapsule"))
         object.__setattr__(self, "radius", _positive(self.radius, "radius", "StaticCapsule"))
@@ -482,16 +493,22 @@ class _CoalShape:
         return self._geom, self._R, self._t
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Box(_CoalShape):
     """A box: ``center`` (3,) [m], ``half_extents`` (3,) [m] along its axes, ``rotation``
     (3, 3) its axes in the world (None: aligned with the world's)."""
 
     center: FloatArray
     half_extents: FloatArray
-    rotation: FloatArray | None = None
+    rotation: FloatArray
 
-    def __post_init__(self) -> None:
+    def __init__(self, center: ArrayLike, half_extents: ArrayLike, rotation: ArrayLike | None = None) -> None:
+        object.__setattr__(self, "center", center)
+        object.__setattr__(self, "half_extents", half_extents)
+        object.__setattr__(self, "rotation", rotation)
+        self._validate()
+
+    def _validate(self) -> None:
         import coal
 
         c = _vec3(self.center, "center", "Box")
@@ -529,13 +546,17 @@ class Box(_CoalShape):
         return v, np.array(tri, dtype=np.int64)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class ConvexMesh(_CoalShape):
     """The convex hull of ``vertices`` (V, 3) [m], world frame (V >= 4, not coplanar)."""
 
     vertices: FloatArray
 
-    def __post_init__(self) -> None:
+    def __init__(self, vertices: ArrayLike) -> None:
+        object.__setattr__(self, "vertices", vertices)
+        self._validate()
+
+    def _validate(self) -> None:
         import coal
         from scipy.spatial import ConvexHull, QhullError
 
