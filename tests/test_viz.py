@@ -76,3 +76,20 @@ def test_distance_plot_is_a_png(recorded, tmp_path: Path) -> None:  # type: igno
     plot_distances(result, out)
     data = out.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_a_cell_is_drawn_static_and_capsule_obstacles_as_capsules(tmp_path: Path) -> None:
+    import rerun.chunk as rc
+
+    path = tmp_path / "cell.rrd"
+    sc = load_scenario("panda-table-shelf", {"time_limit": 0.2})
+    result = run_trial(sc, method="drcbf-tight", seed=0, log=RerunLogger(path))
+    store = rc.RrdReader(str(path)).store()
+    cols = set(store.schema().column_names())
+    for i in range(len(sc.environment)):
+        assert f"/world/environment/{i}:Mesh3D:vertex_positions" in cols
+    assert "/world/obstacles/true_capsules:Capsules3D:lengths" in cols
+    static = {c.entity_path for c in store.stream() if c.is_static}
+    assert {f"/world/environment/{i}" for i in range(len(sc.environment))} <= static
+    lengths = [c.to_record_batch() for c in store.stream() if c.entity_path == "/world/obstacles/true_capsules"]
+    assert sum(b.num_rows for b in lengths) == result.n_steps + 1

@@ -16,6 +16,10 @@ entity                             archetype         what
 ``world/obstacles/measurement``    Points3D          the sensor's deliveries this step
 ``distance/<link>``                Scalars           per link, min true distance [m]
 ``distance/collision_threshold``   Scalars           the collision threshold [m]
+``world/obstacles/true_capsules``  Capsules3D        capsule obstacles (when the scenario has
+                                                     some), true and at the belief means
+``.../estimate_capsules``
+``world/environment/<i>``          Mesh3D (static)   the scenario's static solids
 =================================  ================  ======================================
 
 plus ``summary`` (a static TextDocument with the outcome). :func:`plot_distances` draws
@@ -130,6 +134,13 @@ class RerunLogger:
         rec.log(
             "distance/collision_threshold", rr.SeriesLines(names="collision threshold", colors=[200, 0, 0]), static=True
         )
+        for i, shape in enumerate(scenario.environment):
+            verts, tris = shape.mesh()
+            rec.log(f"world/environment/{i}", rr.Mesh3D(vertex_positions=verts, triangle_indices=tris,
+                                                        albedo_factor=[150, 140, 120, 160]), static=True)
+        halves = scenario.obstacle_half_segments
+        self.capsule_obs = np.array([h is not None for h in halves], dtype=bool)
+        self.halves = np.array([np.zeros(3) if h is None else h for h in halves]).reshape(-1, 3)
         targets = np.array([t.position for t in scenario.targets])
         rec.log("world/targets_all", rr.Points3D(targets, radii=0.008, colors=[120, 120, 120]), static=True)
         self.steps = 0
@@ -154,18 +165,28 @@ class RerunLogger:
         rec.log("world/target", rr.Points3D(record.target[None], radii=0.015, colors=[0, 180, 0]))
         P = record.obstacle_position
         r = self.radii
+        sph = ~self.capsule_obs
         rec.log(
             "world/obstacles/true",
             rr.Ellipsoids3D(
-                centers=P, half_sizes=np.repeat(r[:, None], 3, axis=1), colors=[220, 60, 40, 200], fill_mode="solid"
+                centers=P[sph], half_sizes=np.repeat(r[sph, None], 3, axis=1), colors=[220, 60, 40, 200],
+                fill_mode="solid"
             ),
         )
         known = np.all(np.isfinite(record.estimate), axis=1)
-        E = record.estimate[known]
         rec.log(
             "world/obstacles/estimate",
-            rr.Ellipsoids3D(centers=E, half_sizes=np.repeat(r[known, None], 3, axis=1), colors=[240, 200, 0]),
+            rr.Ellipsoids3D(centers=record.estimate[known & sph],
+                            half_sizes=np.repeat(r[known & sph, None], 3, axis=1), colors=[240, 200, 0]),
         )
+        if self.capsule_obs.any():
+            for name, centres, sel, colour in (("true_capsules", P, self.capsule_obs, [220, 60, 40, 200]),
+                                               ("estimate_capsules", record.estimate, known & self.capsule_obs,
+                                                [240, 200, 0, 120])):
+                a, b = centres[sel] - self.halves[sel], centres[sel] + self.halves[sel]
+                length, quat = capsule_quaternions(a, b)
+                rec.log(f"world/obstacles/{name}", rr.Capsules3D(lengths=length, radii=r[sel], translations=a,
+                                                                 quaternions=quat, colors=colour))
         eff = record.effective_radius
         ball = known & np.isfinite(eff)
         rec.log(
