@@ -8,6 +8,8 @@ filter's output to the rows; a user constraint written here composes with the fi
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -210,3 +212,46 @@ def test_a_convex_mesh_gives_coal_contacts_and_its_rows_hold(panda: Robot) -> No
     margins = res.constraint_margins["environment"]
     assert len(margins) >= 1 and margins.min() >= -1e-7
     assert (kin.frame_jacobian()[:3] @ res.u)[2] > (kin.frame_jacobian()[:3] @ down)[2]  # slowed down
+
+
+def test_a_table_urdf_becomes_shapes_that_contain_its_geometry(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """tests/data/table.urdf (a box top, four cylinder legs, a sphere) placed in the world,
+    and the same URDF as a scenario's [[environment]] entry, its path relative to the file."""
+    import shutil
+    import textwrap
+
+    from wbsafe.environment import shapes_from_urdf
+    from wbsafe.scenario import load_scenario
+
+    urdf = Path(__file__).parent / "data" / "table.urdf"
+    shapes = shapes_from_urdf(urdf, position=[0.6, 0.0, 0.0], rpy=[0.0, 0.0, np.pi / 2])
+    assert [type(s).__name__ for s in shapes] == ["Box", *["StaticCapsule"] * 5]
+    top = shapes[0]
+    np.testing.assert_allclose(top.center, [0.6, 0.0, 0.39], atol=1e-12)
+    np.testing.assert_allclose(np.abs(top.rotation @ top.half_extents), [0.3, 0.4, 0.01], atol=1e-9)  # turned
+    leg = shapes[1]
+    assert leg.radius == pytest.approx(0.02) and float(np.linalg.norm(leg.b - leg.a)) == pytest.approx(0.38)
+    knob = shapes[-1]
+    np.testing.assert_allclose(knob.a, knob.b)
+    np.testing.assert_allclose(knob.a, [0.6, 0.0, 0.43], atol=1e-9)
+    cell = tmp_path / "cell"
+    cell.mkdir()
+    shutil.copy(urdf, cell / "table.urdf")
+    (cell / "s.toml").write_text(textwrap.dedent("""
+        name = "with-a-table"
+        robot = "panda"
+        [task]
+        target = [0.35, 0.2, 0.6]
+        [[environment]]
+        type = "urdf"
+        path = "table.urdf"
+        position = [0.6, 0.0, 0.0]
+        [[environment]]
+        type = "halfspace"
+        normal = [0, 0, 1]
+        offset = 0.0
+    """))
+    sc = load_scenario(cell / "s.toml")
+    assert len(sc.environment) == 7
+    with pytest.raises(ParameterError, match="does not exist"):
+        shapes_from_urdf(tmp_path / "none.urdf")

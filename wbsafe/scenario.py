@@ -36,7 +36,8 @@ The layout (defaults in brackets)::
     [[environment]]                    # static known solids, any number (wbsafe.environment)
     type = "halfspace"                 # "halfspace": normal, offset | "box": center,
     normal = [0, 0, 1]                 #   half_extents, rotation (3x3) or rpy [rad] |
-    offset = 0.0                       #   "capsule": a, b, radius | "convex": vertices
+    offset = 0.0                       #   "capsule": a, b, radius | "convex": vertices |
+                                       #   "urdf": path (relative to this file), position, rpy
 
     [sensor]   rate [50 Hz], noise_std [0.05 m], dropout_prob [0], outlier_prob [0],
                outlier_magnitude [5 sigmas], latency [0 periods], freeze_after [never],
@@ -689,8 +690,8 @@ def _parse_obstacles(file: Path | str, data: Any) -> tuple[ObstacleSpec, ...]:
     return tuple(out)
 
 
-def _parse_environment(file: Path | str, data: Any) -> tuple[Any, ...]:
-    from wbsafe.environment import shape_from_dict
+def _parse_environment(file: Path | str, data: Any, base: Path | None) -> tuple[Any, ...]:
+    from wbsafe.environment import shapes_from_dict
     from wbsafe.exceptions import ParameterError, ShapeError
 
     if not isinstance(data, list):
@@ -701,7 +702,7 @@ def _parse_environment(file: Path | str, data: Any) -> tuple[Any, ...]:
         if not isinstance(entry, dict):
             raise _err(file, key, f"expected a table, got {entry!r}")
         try:
-            out.append(shape_from_dict(entry, key))
+            out.extend(shapes_from_dict(entry, key, base))
         except (ParameterError, ShapeError) as e:
             raise _err(file, key, str(e).removeprefix(f"{key}: ")) from None
     return tuple(out)
@@ -932,7 +933,8 @@ def parse_scenario(
     coll = _number(file, "collision_threshold", data.get("collision_threshold", 0.0), low=0.0, unit="m")
     targets = _parse_task(file, data["task"])
     obstacles = _parse_obstacles(file, data.get("obstacles", []))
-    environment = _parse_environment(file, data.get("environment", []))
+    origin = source if source is not None else (file if isinstance(file, Path) else None)
+    environment = _parse_environment(file, data.get("environment", []), None if origin is None else origin.parent)
     sensor = _parse_sensor(file, data.get("sensor", {}), control_rate)
     filt = _parse_filter(file, data.get("filter", {}))
     nominal = _parse_nominal(file, data.get("nominal", {}), 1.0 / control_rate)
