@@ -29,6 +29,18 @@ def test_quickstart_runs_and_moves_the_arm_away():
     assert result.min_margin >= -1e-7
 
 
+def test_the_cell_example_runs_and_its_rows_hold():
+    code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[1]
+    ns: dict = {}
+    exec(compile(code, "README cell example", "exec"), ns)
+    result = ns["result"]
+    assert str(result.status) == "solved"
+    margins = result.constraint_margins
+    assert set(margins) == {"environment", "EndEffectorSpeed"} and len(margins["environment"]) > 0
+    assert all(float(v.min()) >= -1e-7 for v in margins.values())
+    assert len(result.pairs) > 0  # the forearm is near enough to be considered
+
+
 def test_import_and_cli_help_load_no_heavy_dependency() -> None:
     """``import wbsafe`` and building the command line's parser import none of Pinocchio,
     numba, scipy.stats or filterpy: they load on first use (a fast start, ``wbsafe --help``)."""
