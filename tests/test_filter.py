@@ -1209,3 +1209,27 @@ def test_warmup_runs_every_path_and_changes_nothing(arms: dict[str, Robot], name
     np.testing.assert_array_equal(after.u, fresh.u)
     assert after.status == fresh.status
     assert set(SafetyFilter(robot, "nominal").warmup()) >= {"solved/passthrough", "solved/dual", "relaxed/dual"}
+
+
+def test_the_infeasibility_policy_is_an_explicit_chain(panda: Robot) -> None:
+    """A chain without the blend answers an infeasible cone step with the slack problem; one
+    of only the brake brakes; a chain that does not end with the brake is refused."""
+    from wbsafe.filter import InfeasibilityPolicy
+
+    q = np.array(panda.home, dtype=float)
+    kin = panda.kinematics(q)
+    p = 0.5 * (kin.a[8] + kin.b[8])
+    inside = Obstacle(np.r_[p, 0.0, 0.0, 0.0], 1e-4 * np.eye(6), 0.05)  # an obstacle on the hand
+    u = np.full(panda.nv, 0.3)
+    default = SafetyFilter(panda).solve(q, u, [inside])
+    no_blend = SafetyFilter(panda, policy=InfeasibilityPolicy(("retry", "slack", "brake"))).solve(q, u, [inside])
+    brake = SafetyFilter(panda, policy=InfeasibilityPolicy(("brake",))).solve(q, u, [inside])
+    assert default.status == no_blend.status == FilterStatus.RELAXED
+    assert no_blend.solver == "dual" and np.isnan(no_blend.blend) and no_blend.slack.max() > 0
+    assert brake.status == FilterStatus.FALLBACK and brake.solver == "brake"
+    np.testing.assert_array_equal(brake.u, np.clip(np.zeros(panda.nv), brake.problem.lb, brake.problem.ub))
+    for bad in (("slack",), ("brake", "slack"), ("slack", "slack", "brake"), ("pray", "brake")):
+        with pytest.raises(ParameterError, match="chain"):
+            InfeasibilityPolicy(bad)
+    with pytest.raises(ParameterError, match="policy"):
+        SafetyFilter(panda, policy="slack")  # type: ignore[arg-type]

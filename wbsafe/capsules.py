@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -316,12 +315,3 @@ def convex_hull_volume(points: FloatArray) -> float:
         return float(ConvexHull(points).volume)
     except (QhullError, ValueError):
         return 0.0
-
-
-def capsule_tightness(capsules: Sequence[Capsule], hull_points: Sequence[FloatArray]) -> list[float]:
-    """Capsule volume over convex-hull volume of each link's geometry (>= 1 when containing)."""
-    out = []
-    for cap, pts in zip(capsules, hull_points, strict=True):
-        hv = convex_hull_volume(pts)
-        out.append(cap.volume / hv if hv > 0 else float("inf"))
-    return out

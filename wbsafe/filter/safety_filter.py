@@ -6,26 +6,21 @@ Per step (``solve(q, u_nom, obstacles)``):
    from Pinocchio's model), capsule–sphere pairs within ``influence_distance`` of each
    obstacle mean and self-collision pairs within ``self_influence_distance`` (one
    compiled pass);
-2. one constraint per link–obstacle pair from the chosen barrier (linear row or cone);
-   self-collision pairs as deterministic CBF rows ``d_dot >= -alpha_self (d - margin_self)``;
-   joint position limits as CBFs ``q_dot <= alpha_limit (q_max - q)`` merged with the
-   speed limits into box bounds;
-3. ``min (u - u_nom)^T W (u - u_nom)`` subject to all of it.
+2. one constraint per link–obstacle pair from the chosen barrier (linear row or cone; a
+   capsule obstacle as one stand-in per link); self-collision pairs as deterministic CBF
+   rows ``d_dot >= -alpha_self (d - margin_self)``; joint position limits as CBFs
+   ``q_dot <= alpha_limit (q_max - q)`` merged with the speed limits into box bounds: all
+   of these in one compiled call, the default composition's fast path;
+3. the rows of the static solids (``environment``) and of the user ``constraints``
+   (:mod:`wbsafe.filter.constraints`), stacked with the self-collision rows;
+4. ``min (u - u_nom)^T W (u - u_nom)`` subject to all of it.
 
-Infeasibility is a normal event (policy, always a finite command):
-
-- ``solved``: the problem was solved as posed;
-- ``relaxed``: it was infeasible. A cone method first keeps the largest share ``s`` of
-  its own robustness that is feasible: each cone blended with its ``dr-radius`` row,
-  ``s`` found by bisection (``blend_steps``, ``FilterResult.blend``). If even the
-  ``dr-radius`` rows (``s = 0``) are infeasible, or for a linear method, every obstacle and
-  self-collision constraint gets a non-negative slack with a heavy penalty (``relax_weight``), box bounds stay hard, and
-  the pairs whose own constraint fails at the command are reported as violated. For the cone methods the
-  softened obstacle constraints are the point-estimate CBF rows with the safety distance
-  grown by ``kappa sqrt(tr Sigma_xixi)`` (see :meth:`SafetyFilter.relaxation_rows`): the
-  least-violating command of a DR cone can move a link toward the obstacle;
-- ``fallback``: the relaxed problem failed too (numerical trouble): the command is a
-  brake, ``u = clip(0, lb, ub)``.
+Infeasibility is a normal event, answered by the filter's :class:`InfeasibilityPolicy`
+(:mod:`wbsafe.filter.policy`: an explicit chain, always a finite command): ``solved`` (as
+posed, possibly after a retry or Clarabel when the first solve failed numerically),
+``relaxed`` (a cone method's most robust feasible blend with the ``dr-radius`` rows, else
+every row softened by a penalised slack, box bounds hard; ``FilterResult.violated`` names
+the pairs whose own constraint fails), ``fallback`` (a brake, ``u = clip(0, lb, ub)``).
 
 The step runs on bare arrays (:class:`_StepArrays`: each compiled call's outputs); the
 per-step objects (:class:`FilterProblem` and what it holds) are built only when the
@@ -49,30 +44,28 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from wbsafe._frozen import assemble
-from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, DrRadiusBarrier, PairGeometry, make_barrier
+from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, make_barrier
 from wbsafe.barriers.base import check_param
 from wbsafe.environment import Shape
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import ParameterError, ShapeError
 from wbsafe.filter._kernels import (
     _FAILED,
-    _INFEASIBLE,
     _PASSED,
     _SOLVED,
     _first_solve,
     _nonfinite_flags,
     _pairs_rows_bounds,
     _passthrough_point,
-    _relaxed_linear_qp,
 )
 from wbsafe.filter.constraints import Constraint, EnvironmentConstraint, check_rows
 from wbsafe.filter.obstacle import Obstacle
+from wbsafe.filter.policy import BLEND_STEPS, RELAX_MARGIN, InfeasibilityPolicy, PolicyAnswer
 from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus, _filter_problem, _StepArrays
 from wbsafe.geometry import capsule_endpoints, capsule_obstacle_centres
 from wbsafe.robot import KinematicState, Robot, as_vector
-from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
+from wbsafe.solvers import ConicProblem, SolverBackend, make_solver
 from wbsafe.solvers.cutting_planes import CuttingPlaneBackend
-from wbsafe.solvers.dual_qp import SOLVED
 
 FloatArray = NDArray[np.float64]
 
@@ -89,10 +82,6 @@ AUTO_KAPPA = 0.2
 AUTO_KAPPA_METHODS = ("drcbf", "drcbf-tight", "drcbf-dir")
 #: What the obstacle constraints keep away (``SafetyFilter(geometry=...)``).
 GEOMETRIES = ("capsules", "link-points")
-#: Safety distance [m] of the softened rows of an infeasible cone method (the dr-radius margin).
-RELAX_MARGIN = 0.05
-#: default bisection steps of the blend (see ``SafetyFilter(blend_steps=...)``): share resolution 1/64
-BLEND_STEPS = 6
 
 
 class SafetyFilter:
@@ -137,6 +126,9 @@ class SafetyFilter:
             step); 0 goes straight to the slack problem. On panda-crossing at sigma = 0.1
             it removed every collision of ``drcbf-tight`` at every kappa from 0.25 to 2
             (``docs/results.md``).
+        policy: an :class:`~wbsafe.filter.InfeasibilityPolicy` (its chain, blend steps,
+            slack weight and margin); when given, ``blend_steps``, ``relax_weight`` and
+            ``relax_margin`` are its, not the keywords'.
         barrier_options: further keyword arguments of the barrier, passed as given (a
             name the barrier does not accept raises).
         ambiguity: ``drcbf-tight``'s ambiguity set, ``"per-block"`` (default) or ``"joint"``.
@@ -182,6 +174,7 @@ class SafetyFilter:
         relax_weight: float = 1e4,
         relax_margin: float = RELAX_MARGIN,
         blend_steps: int = BLEND_STEPS,
+        policy: InfeasibilityPolicy | None = None,
         barrier_options: Mapping[str, Any] | None = None,
         ambiguity: str | None = None,
         tail: str | None = None,
@@ -232,12 +225,11 @@ class SafetyFilter:
                                                    low=0.0, low_open=True, unit="m")
         self.limit_alpha = check_param(owner, "limit_alpha", self.alpha if limit_alpha is None else limit_alpha,
                                        low=0.0, low_open=True, unit="1/s")
-        self.relax_weight = check_param(owner, "relax_weight", relax_weight, low=0.0, low_open=True)
-        self.relax_margin = check_param(owner, "relax_margin", relax_margin, low=0.0, unit="m")
-        steps = check_param(owner, "blend_steps", blend_steps, low=0.0)
-        if steps != int(steps) or steps > 30:
-            raise ParameterError(f"SafetyFilter: blend_steps must be a whole number in [0, 30]; got {blend_steps!r}")
-        self.blend_steps = int(steps)
+        if policy is None:
+            policy = InfeasibilityPolicy(blend_steps=blend_steps, relax_weight=relax_weight, relax_margin=relax_margin)
+        elif not isinstance(policy, InfeasibilityPolicy):
+            raise ParameterError(f"SafetyFilter: policy must be an InfeasibilityPolicy; got {type(policy).__name__}")
+        self.policy = policy
         self._weights = self._check_weights(weights)
         self._identity = np.eye(robot.nv)
         self._identity.flags.writeable = False  # shared by every step's FilterProblem
@@ -250,14 +242,11 @@ class SafetyFilter:
                                      "use 'cuts' or 'clarabel'")
         elif solver is not None and not isinstance(solver, SolverBackend):
             raise ParameterError(f"solver must be a name, a SolverBackend or None; got {type(solver).__name__}")
-        self._relaxed_solver = make_solver("clarabel")
-        self._relax_barrier: Barrier | None = None
         #: the default cone backend; :func:`_first_solve` runs its algorithm with its settings
         self._cuts = CuttingPlaneBackend()
         # read once: _first_solve runs the SQP with these (the backend's settings are fixed here)
         self._cut_settings = (self._cuts.tol, self._cuts.step_tol, self._cuts.max_iter, self._cuts.smooth)
-        self._dual = make_solver("dual")  # the default linear backend, also the relaxed problems' first QP solver
-        self._qp_relaxed_solver = self._dual
+        self._dual = make_solver("dual")  # the default linear backend
         self._solver_cache: dict[str, SolverBackend] = {"cuts": self._cuts, "dual": self._dual}
         self._capsule_links = [c.link for c in robot.capsules]
         self.environment = tuple(environment)
@@ -592,165 +581,39 @@ class SafetyFilter:
         u, status, solver, iters, slack, blend = self._solve_problem(fp, backend, outcome)
         return u, status, solver, iters, slack, blend, fp
 
-    def _solve_problem(self, fp: FilterProblem, backend: SolverBackend, outcome: int
-                       ) -> tuple[FloatArray, FilterStatus, str, int, FloatArray, float]:
-        """The rest of the policy after a first try with ``outcome`` (module docstring)."""
-        prob = fp.problem
-        zero_slack = np.zeros(len(fp.pairs) + len(fp.linear_h))
-        if outcome != _INFEASIBLE:  # an override, or numerical trouble: the backend with its own fallbacks
-            sol = backend.solve(prob)
-            if sol.found and np.all(np.isfinite(sol.x)):
-                return self._clip(sol.x, fp), FilterStatus.SOLVED, sol.solver, sol.iterations, zero_slack, 1.0
-        soft = self.relaxation_rows(fp)
-        slack_qp = self._slack_qp(fp, soft) if soft.m == 0 else None
-        if self.blend_steps and prob.has_cones and slack_qp is not None:
-            blended = self._solve_blend(fp, backend, soft, slack_qp)
-            if blended is not None:
-                x, share, name, iters = blended
-                return x, FilterStatus.RELAXED, name, iters, zero_slack, share
-        rel = self._solve_relaxed(fp, slack_qp)
-        if rel is not None:
-            x, slack, name, iters = rel
-            return x, FilterStatus.RELAXED, name, iters, slack, math.nan
-        brake = np.clip(np.zeros(fp.nv), fp.lb, fp.ub)
-        return brake, FilterStatus.FALLBACK, "brake", 0, zero_slack, math.nan
+    def _solve_problem(self, fp: FilterProblem, backend: SolverBackend, outcome: int) -> PolicyAnswer:
+        """The rest of the step after a first try with ``outcome``: the policy's chain."""
+        return self.policy.run(self.barrier, fp, backend, outcome)
+
+    # ----------------------------------------------------------------- the policy's problems
+    def relaxation_rows(self, fp: FilterProblem) -> ConstraintBatch:
+        """The obstacle rows an infeasible step softens (:meth:`InfeasibilityPolicy.relaxation_rows`)."""
+        return self.policy.relaxation_rows(self.barrier, fp)
 
     def blended_problem(self, fp: FilterProblem, share: float, soft: ConstraintBatch | None = None) -> ConicProblem:
-        """The problem of ``fp`` with each obstacle cone blended with its softened row
-        (:meth:`relaxation_rows`) at ``share`` in [0, 1] (see ``blend_steps``).
-
-        Each blended row is a second-order cone, so the problem stays convex; ``share = 1``
-        is ``fp.problem``, ``share = 0`` the ``dr-radius`` rows as hard constraints.
-        ``soft``: :meth:`relaxation_rows` of ``fp`` if already computed.
-        """
-        cons = fp.obstacle_constraints
-        soft = self.relaxation_rows(fp) if soft is None else soft
-        s = float(share)
-        prob = fp.problem
-        return ConicProblem(prob.P, prob.q, prob.lb, prob.ub, fp.linear_G, fp.linear_h, s * cons.A, s * cons.b,
-                            soft.c + s * (cons.c - soft.c), soft.d + s * (cons.d - soft.d))
-
-    def _solve_blend(self, fp: FilterProblem, backend: SolverBackend, soft: ConstraintBatch,
-                     slack_qp: tuple[FloatArray, int, int]) -> tuple[FloatArray, float, str, int] | None:
-        """Largest feasible blend share by bisection; None when even share 0 is infeasible.
-
-        Share 0 is the linear problem on the softened rows: the slack QP ``slack_qp``
-        (:meth:`_slack_qp`) decides it, feasible when every slack is zero (the penalty's
-        linear term makes the slack exactly zero whenever the rows can hold).
-        """
-        x0, status, it = slack_qp
-        nv = fp.nv
-        if status != SOLVED or not np.all(np.isfinite(x0)) or float(np.max(x0[nv:], initial=0.0)) > 1e-9:
-            return None
-        best, lo, hi, iters = x0[:nv], 0.0, 1.0, it
-        for _ in range(self.blend_steps):
-            mid = 0.5 * (lo + hi)
-            sol = backend.solve(self.blended_problem(fp, mid, soft))
-            iters += sol.iterations
-            if sol.found and np.all(np.isfinite(sol.x)):
-                best, lo = sol.x, mid
-            else:
-                hi = mid
-        return self._clip(best, fp), lo, f"{backend.name}+blend", iters
-
-    @staticmethod
-    def _clip(x: FloatArray, fp: FilterProblem) -> FloatArray:
-        # solvers meet bounds to their tolerance; the command must be within them exactly
-        return np.minimum(np.maximum(x, fp.lb), fp.ub)
-
-    def relaxation_rows(self, fp: FilterProblem) -> ConstraintBatch:
-        """The obstacle constraints that the relaxed problem softens.
-
-        A linear method softens its own rows. A cone method softens the point-estimate CBF
-        with the safety distance grown by ``kappa sqrt(tr Sigma_xixi)`` and ``relax_margin``
-        (the ``dr-radius`` rows) instead of its cones: minimising the violation of a DR cone is a poor
-        command, since its robustness term ``C ||J u - mu_v + alpha delta||`` shrinks when
-        the link moves *toward* the obstacle at ``alpha ||delta||``; the linear rows'
-        violation only shrinks by moving away from every estimated obstacle.
-        """
-        cons = fp.obstacle_constraints
-        if not self.barrier.has_cones or not len(cons):
-            return cons
-        if self._relax_barrier is None:
-            kappa = float(getattr(self.barrier, "kappa", DEFAULTS["kappa"]))
-            self._relax_barrier = DrRadiusBarrier(
-                alpha=self.alpha, margin=max(self.barrier.margin, self.relax_margin), kappa=kappa
-            )
-        p = fp.pairs
-        geom = PairGeometry.trusted(p.p, p.J, p.d_s, p.obstacle)
-        return self._relax_barrier.constraints_from_arrays(geom, fp.means, fp.covs)
+        """``fp``'s cones blended with their softened rows at ``share``
+        (:meth:`InfeasibilityPolicy.blended_problem`)."""
+        return self.policy.blended_problem(self.barrier, fp, share, soft)
 
     def relaxed_problem(self, fp: FilterProblem) -> ConicProblem:
-        """The relaxed problem of ``fp``: every obstacle/self constraint gets a slack ``t >= 0``.
+        """The slack problem of ``fp`` (:meth:`InfeasibilityPolicy.relaxed_problem`)."""
+        return self.policy.relaxed_problem(self.barrier, fp)
 
-        Decision vector ``[u (nv); t (P + s)]``; cost ``(u - u_nom)^T W (u - u_nom) +
-        relax_weight (||t||^2 + sum t)``; the box bounds on ``u`` stay hard and the slack
-        is bounded only far away, so the problem is always feasible. Slack order: obstacle
-        pairs (as in ``fp.pairs``), then self-collision rows.
-        """
-        prob = fp.problem
-        nv = fp.nv
-        cons = self.relaxation_rows(fp)
-        n_obs, n_self = len(cons), len(fp.linear_h)
-        ns = n_obs + n_self
-        n = nv + ns
-        rho = self.relax_weight
-        P = np.zeros((n, n))
-        P[:nv, :nv] = prob.P
-        P[nv:, nv:] = 2.0 * rho * np.eye(ns)
-        qv = np.concatenate([prob.q, np.full(ns, rho)])
-        big = 1e3 + 10.0 * float(np.max(np.abs(np.concatenate([fp.linear_h, cons.d, [0.0]]))))
-        lb = np.concatenate([prob.lb, np.zeros(ns)])
-        ub = np.concatenate([prob.ub, np.full(ns, big)])
-        obs_slack = nv + np.arange(n_obs)
-        self_slack = nv + n_obs + np.arange(n_self)
-        G_self = np.hstack([fp.linear_G, np.zeros((n_self, ns))])
-        G_self[np.arange(n_self), self_slack] = -1.0
-        if cons.m == 0:  # linear rows: -c u - t <= d
-            G_obs = np.zeros((n_obs, n))
-            G_obs[:, :nv] = -cons.c
-            G_obs[np.arange(n_obs), obs_slack] = -1.0
-            return ConicProblem(P, qv, lb, ub, np.vstack([G_self, G_obs]), np.concatenate([fp.linear_h, cons.d]),
-                                np.zeros((0, 0, n)), np.zeros((0, 0)), np.zeros((0, n)), np.zeros(0))
-        # cones: ||A u + b|| <= c u + t + d
-        A = np.zeros((n_obs, cons.m, n))
-        A[:, :, :nv] = cons.A
-        c = np.zeros((n_obs, n))
-        c[:, :nv] = cons.c
-        c[np.arange(n_obs), obs_slack] = 1.0
-        return ConicProblem(P, qv, lb, ub, G_self, fp.linear_h, A, cons.b, c, cons.d)
+    @property
+    def blend_steps(self) -> int:
+        """The policy's blend bisection steps (may be changed between steps)."""
+        return self.policy.blend_steps
 
-    def _slack_qp(self, fp: FilterProblem, soft: ConstraintBatch) -> tuple[FloatArray, int, int]:
-        """:meth:`relaxed_problem` for linear softened rows ``soft``, built and solved in one
-        compiled call: ``(x = [u; t], status, iterations)``, slacks in the order of
-        :meth:`relaxed_problem` (obstacle pairs, then self-collision rows)."""
-        rows = np.vstack((-soft.c, fp.linear_G)) if len(soft) else fp.linear_G
-        h = np.concatenate((soft.d, fp.linear_h)) if len(soft) else fp.linear_h
-        return _relaxed_linear_qp(fp.problem.P, fp.problem.q, fp.lb, fp.ub, np.ascontiguousarray(rows),
-                                  np.ascontiguousarray(h), self.relax_weight)
+    @blend_steps.setter
+    def blend_steps(self, value: int) -> None:
+        self.policy.blend_steps = value
 
-    def _solve_relaxed(self, fp: FilterProblem, slack_qp: tuple[FloatArray, int, int] | None
-                       ) -> tuple[FloatArray, FloatArray, str, int] | None:
-        """Solve :meth:`relaxed_problem` (a QP); None if every backend fails.
+    @property
+    def relax_weight(self) -> float:
+        """The policy's slack penalty."""
+        return self.policy.relax_weight
 
-        The rows are linear for every method (a cone method softens the dr-radius rows), so
-        the caller has solved the QP in one compiled call already (``slack_qp``, see
-        :meth:`_slack_qp`); DAQP, then Clarabel, take over if it failed numerically.
-        """
-        if slack_qp is not None:
-            x, status, it = slack_qp
-            if status == SOLVED and np.all(np.isfinite(x)):
-                return self._clip(x[:fp.nv], fp), np.maximum(x[fp.nv:], 0.0), "dual", it
-        relaxed = self.relaxed_problem(fp)
-        # the relaxed problem is a QP: the compiled dual QP (DAQP inside if it fails numerically), then Clarabel
-        backends = (self._qp_relaxed_solver, self._relaxed_solver)
-        for backend in backends:
-            try:
-                sol: Solution = backend.solve(relaxed)
-            except Exception:
-                continue
-            if sol.found and np.all(np.isfinite(sol.x)):
-                nv = fp.nv
-                return self._clip(sol.x[:nv], fp), np.maximum(sol.x[nv:], 0.0), sol.solver, sol.iterations
-        return None
-
+    @property
+    def relax_margin(self) -> float:
+        """The policy's softened-row margin [m]."""
+        return self.policy.relax_margin

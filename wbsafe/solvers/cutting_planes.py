@@ -19,10 +19,10 @@ Safe by construction: the norm is smoothed to ``sqrt(||y||^2 + smooth^2) >= ||y|
 the apex ``y = 0``, where the optimum of a braking problem often lies, is differentiable)
 and the cones are tightened by ``tol`` (``d_i - tol``) while iterating, so at exit every
 original cone holds exactly, conservative by at most ``smooth + tol``. Every cut is implied by its cone, so an
-infeasible QP proves the SOCP infeasible. When the round limit is reached the solve
-reports failure and the filter solves its relaxed problem with Clarabel. Should the
-compiled QP fail numerically (iteration cap, Hessian not positive definite), the same
-rounds run again with DAQP from Python.
+infeasible QP proves the SOCP infeasible. When the round limit is reached, or the
+compiled QP fails numerically (iteration cap, Hessian not positive definite), the solve
+reports failure, and the filter's policy goes on (Clarabel on the same problem, then the
+relaxations: :mod:`wbsafe.filter.policy`).
 
 The dense algebra of a round runs in compiled loops: numpy calls cost a few µs each here.
 """
@@ -265,7 +265,8 @@ def sqp_socp(
 
 
 class CuttingPlaneBackend(SolverBackend):
-    """SOCPs by SQP on tangent cuts over DAQP QPs (exact, tightened by ``tol``)."""
+    """SOCPs by SQP on tangent cuts over the compiled dual QP (exact, tightened by ``tol``);
+    pure QPs by the dual QP, DAQP if it fails numerically."""
 
     name = "cuts"
     supports_cones = True
@@ -306,45 +307,6 @@ class CuttingPlaneBackend(SolverBackend):
             return Solution(False, x, "QP infeasible", self.name, it, time.perf_counter() - t0)
         if outcome == _ROUND_LIMIT:
             return Solution(False, x, "round limit", self.name, it, time.perf_counter() - t0)
-        return self._solve_with_daqp(problem, A, b, c, d - self.tol, t0)
-
-    def _solve_with_daqp(self, problem: ConicProblem, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
-                         t0: float) -> Solution:
-        """The same rounds with DAQP QPs from Python (when the compiled QP failed numerically)."""
-        import daqp
-
-        P, q, lb, ub = problem.P, problem.q, problem.lb, problem.ub
-        G, h = problem.G, problem.h
-        if problem.A.shape[0] and not problem.has_cones:
-            G, h = problem.as_linear()
-        k = A.shape[0]
-        n, r0 = problem.n, G.shape[0]
-        # QP buffers, rewritten every round: rows = linear rows, then one cut per cone
-        H = np.empty((n, n))
-        f_qp = np.empty(n)
-        G_qp = np.empty((r0 + k, n))
-        G_qp[:r0] = G
-        h_qp = np.empty(r0 + k)
-        h_qp[:r0] = h
-        blower = np.concatenate((lb, np.full(r0 + k, -1e30)))
-        bupper = np.concatenate((ub, h_qp))
-        sense = np.zeros(n + r0 + k, dtype=np.intc)
-        x = np.clip(_spd_solve(P, -q), lb, ub)  # the start of sqp_socp
-        lam = np.zeros(k)
-        step_norm = np.inf
-        for it in range(1, self.max_iter + 1):
-            fmax = _linearise(A, b, c, d, x, lam, P, q, H, f_qp, G_qp, h_qp, r0, self.smooth)
-            if fmax <= self.tol and step_norm <= self.step_tol * (1.0 + np.sqrt(x @ x)):
-                return Solution(True, x, "solved", self.name, it - 1, time.perf_counter() - t0)
-            bupper[n:] = h_qp
-            x_new, _, exitflag, info = daqp.solve(H, f_qp, G_qp, bupper, blower, sense)
-            if exitflag < 1:
-                return Solution(False, np.zeros(n), f"QP exitflag {exitflag}", self.name, it,
-                                time.perf_counter() - t0)
-            lam = np.maximum(info["lam"][n + r0 :], 0.0)
-            step = x_new - x
-            t = _line_search(P, q, A, b, c, d, x, step, lam, self.smooth)
-            x = x + t * step
-            step_norm = t * np.sqrt(step @ step)
-        # not converged: a feasible point is not an optimum, so report failure
-        return Solution(False, np.zeros(n), "round limit", self.name, self.max_iter, time.perf_counter() - t0)
+        # the compiled QP failed numerically: report it; the filter's policy goes on to Clarabel
+        return Solution(False, np.zeros(problem.n), f"QP failed ({STATUS_NAMES[qp_status]})", self.name, it,
+                        time.perf_counter() - t0)
