@@ -37,9 +37,26 @@ def test_table_has_one_row_per_method_with_its_own_peer(report: dict) -> None:
     assert len(lines) == 2 + 2
     for line, r in zip(lines[2:], report["results"][0]["methods"], strict=True):
         cells = [c.strip() for c in line.strip("|").split("|")]
-        assert cells[:3] == ["ur3", "2", r["method"]]
-        assert float(cells[10]) == pytest.approx(r["mink"]["median_us"], abs=0.5)
-        assert float(cells[11]) == pytest.approx(r["mink_ratio"], abs=0.005)
+        assert cells[:4] == ["ur3", "2", "none", r["method"]]
+        assert float(cells[11]) == pytest.approx(r["mink"]["median_us"], abs=0.5)
+        assert float(cells[12]) == pytest.approx(r["mink_ratio"], abs=0.005)
+
+
+def test_the_cell_scene_adds_three_solids_near_the_sweep_and_their_rows() -> None:
+    from wbsafe.bench import cell_environment, record_scene, time_filter
+    from wbsafe.environment import HalfSpace
+    from wbsafe.robot import Robot
+
+    scene = record_scene(Robot.load("ur3"), 2, 80)
+    env = cell_environment(scene)
+    assert len(env) == 3 and all(isinstance(s, HalfSpace) for s in env)
+    robot = scene.robot
+    kin = robot.kinematics(scene.q_ref[0])
+    use = ~robot.capsule_fixed
+    gaps = [float(s.contacts(kin.a, kin.b, robot.capsule_radius, use, 1.0).distance.min()) for s in env]
+    assert all(0.0 < g < 0.5 for g in gaps), gaps  # clear of the sweep's start, near enough to count
+    r = time_filter(scene, "drcbf-tight", warmup=5, environment=env)
+    assert r["steps"] == 80 and sum(r["statuses"].values()) == 80
 
 
 def test_cli_writes_json_and_rejects_unknown_methods(tmp_path, capsys) -> None:

@@ -471,6 +471,11 @@ class Robot:
         self._cap_support = support
         #: half length plus radius: a bound on any capsule point's distance from the midpoint
         self._cap_reach = np.array([0.5 * c.length + c.radius for c in self.capsules])
+        for arr in (self._cap_joint, self._cap_ends_joint, self.capsule_radius, self.capsule_fixed, self._cap_movable,
+                    self._cap_use_all, self._cap_support, self._cap_reach):
+            arr.flags.writeable = False  # shared by every step's kernels (CapsuleTables)
+        self.capsule_tables = CapsuleTables(self._cap_joint, self._cap_ends_joint, self.capsule_radius,
+                                            self._cap_movable, self._cap_support, self._cap_reach)
 
     def _self_pairs(
         self,
@@ -701,6 +706,28 @@ def _fk_tables(model: pin.Model) -> tuple[IntArray, FloatArray, IntArray, FloatA
         else:
             axis[j] = pin.log3(X.rotation) / 0.5
     return parent, placement, kind, axis, idx_q
+
+
+@dataclass(frozen=True, eq=False)
+class CapsuleTables:
+    """The robot's capsules as the per-step kernels read them (read-only arrays; ``K``
+    capsules, rows of ``Robot.capsules``).
+
+    Attributes:
+        joint: (K,) parent joint of each capsule (0: the fixed base).
+        ends: (K, 2, 3) segment ends in the parent joint's frame [m].
+        radius: (K,) radii [m].
+        movable: (K,) not on the fixed base.
+        support: (K, nv) 1 where a velocity coordinate moves the capsule's joint.
+        reach: (K,) half length plus radius [m] (a bound from the midpoint).
+    """
+
+    joint: IntArray
+    ends: FloatArray
+    radius: FloatArray
+    movable: NDArray[np.bool_]
+    support: FloatArray
+    reach: FloatArray
 
 
 class KinematicState:

@@ -121,21 +121,21 @@ class EnvironmentConstraint:
     def rows(self, q: FloatArray, kin: KinematicState) -> tuple[FloatArray, FloatArray]:
         """One row per contact (:meth:`contacts`), ``-n^T J_p u <= alpha (d - margin)``."""
         c = self.contacts(kin)
-        return contact_rows(c.point, c.normal, c.capsule, c.distance, kin.J_world, kin.robot._cap_support,
+        return contact_rows(c.point, c.normal, c.capsule, c.distance, kin.J_world, kin.robot.capsule_tables.support,
                             self.alpha, self.margin)
 
     def rows_from_joints(self, robot: Robot, q: FloatArray, J_world: FloatArray, oMi: FloatArray
                          ) -> tuple[FloatArray, FloatArray]:
         """:meth:`rows` from the step's joint kinematics: the primitives in one compiled
         call (the safety filter's path), a :class:`KinematicState` only for other shapes."""
-        G, h = primitive_rows(oMi, J_world, robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius,
-                              robot._cap_movable, robot._cap_support, *self._primitives, self.influence_distance,
-                              self.alpha, self.margin)
+        caps = robot.capsule_tables
+        G, h = primitive_rows(oMi, J_world, caps.joint, caps.ends, caps.radius, caps.movable, caps.support,
+                              *self._primitives, self.influence_distance, self.alpha, self.margin)
         if not self._others:
             return G, h
         kin = KinematicState.from_joints(robot, q, J_world, oMi)
-        c = Contacts.concatenate([s.contacts(kin.a, kin.b, robot.capsule_radius, robot._cap_movable,
-                                             self.influence_distance) for s in self._others])
-        Go, ho = contact_rows(c.point, c.normal, c.capsule, c.distance, J_world, robot._cap_support, self.alpha,
+        c = Contacts.concatenate([s.contacts(kin.a, kin.b, caps.radius, caps.movable, self.influence_distance)
+                                  for s in self._others])
+        Go, ho = contact_rows(c.point, c.normal, c.capsule, c.distance, J_world, caps.support, self.alpha,
                               self.margin)
         return np.vstack((G, Go)), np.concatenate((h, ho))

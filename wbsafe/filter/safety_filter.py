@@ -267,10 +267,11 @@ class SafetyFilter:
             self._extra.append((name, con))
         self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi = self._limit_indices()
         # the constant arguments of _pairs_rows_bounds, in its order
+        caps = robot.capsule_tables
         self._step_tables = (
-            robot._cap_joint, robot._cap_ends_joint, robot.capsule_radius, robot._cap_movable,
-            self.influence_distance, robot.self_collision_pairs, robot._cap_reach,
-            self.self_influence_distance if self.self_collision else -np.inf, robot._cap_support, self.self_alpha,
+            caps.joint, caps.ends, caps.radius, caps.movable,
+            self.influence_distance, robot.self_collision_pairs, caps.reach,
+            self.self_influence_distance if self.self_collision else -np.inf, caps.support, self.self_alpha,
             self.self_margin, robot.velocity_limit, self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi,
             self.limit_alpha,
         )
@@ -373,12 +374,12 @@ class SafetyFilter:
         stand-in at the point of its axis closest to the link (paired with that link only),
         with the capsule's covariance (docs/maths.md, "Capsule obstacles"). Returns the
         spheres' means, covariances, radii, owner links (-1: any) and input obstacles."""
-        robot = self.robot
+        caps = self.robot.capsule_tables
         ci = np.array(capsules, dtype=np.int64)
         si = np.array([i for i in range(len(obstacles)) if obstacles[i].half_segment is None], dtype=np.int64)
-        a, b = capsule_endpoints(oMi, robot._cap_joint, robot._cap_ends_joint)
+        a, b = capsule_endpoints(oMi, caps.joint, caps.ends)
         half = np.array([obstacles[i].half_segment for i in capsules])
-        off, own, which = capsule_obstacle_centres(a, b, robot._cap_movable, means[ci], half)
+        off, own, which = capsule_obstacle_centres(a, b, caps.movable, means[ci], half)
         src = ci[which]
         part_means = means[src].copy()
         part_means[:, :3] += off
