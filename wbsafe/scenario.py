@@ -77,7 +77,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import itertools
 import math
 import os
 import tomllib
@@ -90,6 +89,7 @@ import numpy as np
 import pinocchio as pin
 
 from wbsafe.exceptions import ConfigError, MissingExtraError, RobotLoadError
+from wbsafe.reach import chain_reach, position_ik
 from wbsafe.robot import Robot
 from wbsafe.robot_spec import config_error as _err
 from wbsafe.robot_spec import parse_floats as _floats
@@ -516,75 +516,6 @@ def _robot(name: str, velocity_limit: tuple[float, ...] | None, ee_frame: str | 
     if ee_frame is not None:
         spec = replace(spec, ee_frame=ee_frame)
     return Robot.from_spec(spec)
-
-
-def chain_reach(robot: Robot) -> tuple[np.ndarray, float, str]:
-    """The reach bound of the joint chain to the end-effector frame (module docstring).
-
-    Returns:
-        (origin (3,) of the first joint of the chain [m, world], reach [m], its name).
-    """
-    model, data = robot.model, robot.model.createData()
-    q = robot.home
-    pin.forwardKinematics(model, data, q)
-    pin.updateFramePlacements(model, data)
-    chain = []
-    j = int(model.frames[robot.ee_frame_id].parentJoint)
-    while j > 0:
-        chain.append(j)
-        j = int(model.parents[j])
-    chain.reverse()
-    if not chain:
-        p = data.oMf[robot.ee_frame_id].translation
-        return np.array(p), 0.0, "universe"
-    pts = [np.array(data.oMi[j].translation) for j in chain] + [np.array(data.oMf[robot.ee_frame_id].translation)]
-    reach = float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(pts)))
-    for j in chain:
-        jm = model.joints[j]
-        if "Prismatic" in jm.shortname() or "P" == jm.shortname()[-1:]:
-            lo, hi = robot.lower[jm.idx_q], robot.upper[jm.idx_q]
-            reach += float(hi - lo) if np.isfinite(hi - lo) else math.inf
-    return pts[0], reach, str(model.names[chain[0]])
-
-
-def position_ik(
-    robot: Robot, target: np.ndarray, q0: np.ndarray, *, tol: float, iters: int = 200, restarts: int = 8
-) -> tuple[np.ndarray, float]:
-    """Damped least-squares position IK within the joint limits, with seeded restarts.
-
-    Returns:
-        (best configuration, its distance to the target [m]).
-    """
-    model, data = robot.model, robot.model.createData()
-    fid = robot.ee_frame_id
-    rng = np.random.default_rng(0)
-    starts = [np.array(q0, dtype=float), np.array(robot.home, dtype=float)]
-    starts += [robot.random_configuration(rng) for _ in range(restarts)]
-    lo = np.where(np.isfinite(robot.lower), robot.lower, -1e9)
-    hi = np.where(np.isfinite(robot.upper), robot.upper, 1e9)
-    one_dof = np.array([model.joints[j].nq == 1 for j in range(1, model.njoints)])
-    iq = np.array([model.joints[j].idx_q for j in range(1, model.njoints)])[one_dof]
-    best_q, best_e = starts[0], math.inf
-    lam2 = 1e-4
-    for q in starts:
-        q = q.copy()
-        for _ in range(iters):
-            pin.forwardKinematics(model, data, q)
-            p = pin.updateFramePlacement(model, data, fid).translation
-            e = target - p
-            err = float(np.linalg.norm(e))
-            if err < best_e:
-                best_q, best_e = q.copy(), err
-            if err < 0.25 * tol:
-                return best_q, best_e
-            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(3), e)
-            n = float(np.linalg.norm(dq))
-            if n > 0.3:
-                dq *= 0.3 / n
-            q = pin.integrate(model, q, dq)
-            q[iq] = np.clip(q[iq], lo[iq], hi[iq])
-    return best_q, best_e
 
 
 def _check_targets(

@@ -137,7 +137,7 @@ def goal_clearance(
     Returns:
         One :class:`GoalClearance` per target, in order.
     """
-    from wbsafe.scenario import position_ik
+    from wbsafe.reach import position_ik
 
     robot = scenario.load_robot()
     if geometry == "link-points":
