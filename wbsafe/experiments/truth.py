@@ -1,0 +1,181 @@
+"""The truth of a trial: distances of the URDF's collision geometry to the obstacles and the
+cell's solids (Coal), cheap enough for every control step, and the obstacles as the safety
+filter sees them at the true state (the stand-ins of capsule obstacles).
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from wbsafe.geometry import capsule_obstacle_centres
+from wbsafe.robot import KinematicState, Robot
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["GroundTruthDistance", "stand_ins"]
+
+
+class GroundTruthDistance:
+    """Link-obstacle distances of the URDF's true collision geometry, computed where they matter.
+
+    The same quantity as :meth:`Robot.true_distances` (Coal, per link the minimum over its
+    geometries; rows follow ``robot.capsules``), made cheap enough for every control step
+    with two lower bounds of it: the capsule distance (capsules contain the link geometry)
+    and, for meshes, the distance to the mesh's convex hull (which contains the mesh).
+    Per pair: capsule distance ``>= bound_distance``: that is recorded; else each mesh's
+    hull distance, and the mesh itself only where the hull is closer than
+    ``exact_distance``; primitives (boxes, spheres, ...) are always exact.
+
+    So every value below ``exact_distance`` is the true distance, and every value is at
+    most the true distance: collision tests at thresholds below ``exact_distance`` are
+    exact. (UR3's meshes have 2-5 thousand vertices: a full ``true_distances`` with seven
+    spheres costs about 22 ms, a hull query about 16 µs.)
+
+    Args:
+        robot: the robot.
+        exact_distance: below this the true mesh distance is computed [m].
+        bound_distance: below this the hull bound replaces the capsule bound [m].
+    """
+
+    def __init__(self, robot: Robot, *, exact_distance: float = 0.1, bound_distance: float = 0.3) -> None:
+        import coal
+
+        self._coal = coal
+        self.robot = robot
+        self.exact_distance = float(exact_distance)
+        self.bound_distance = max(float(bound_distance), self.exact_distance)
+        #: per capsule row: [(geometry index, geometry, hull or None)]
+        self.geoms = _link_geometries(robot)
+        self._req = coal.DistanceRequest()
+        self._res = coal.DistanceResult()
+        self._eye = np.eye(3)
+
+    def _distance(self, g: Any, T1: Any, sphere: Any, T2: Any) -> float:
+        self._res.clear()
+        self._coal.distance(g, T1, sphere, T2, self._req, self._res)
+        return float(self._res.min_distance)
+
+    def distances(self, q: FloatArray, centres: FloatArray, radii: FloatArray, pairs: Any) -> FloatArray:
+        """(L, m) distances at ``q`` to spheres ``centres`` (m, 3), ``radii`` (m,) [m].
+
+        ``pairs``: ``robot.kinematics(q).obstacle_pairs(centres, radii)`` (all pairs).
+        """
+        coal, robot = self._coal, self.robot
+        L, m = len(robot.capsules), len(radii)
+        D = np.full((L, m), np.inf)
+        D[pairs.capsule, pairs.obstacle] = pairs.distance
+        rows, cols = np.nonzero(D < self.bound_distance)
+        if not len(rows):
+            return D
+        pin.updateGeometryPlacements(robot.model, robot.data, robot.collision_model, robot.collision_data, q)
+        oMg = robot.collision_data.oMg
+        T2 = [coal.Transform3s(self._eye, centres[j]) for j in range(m)]
+        spheres = [coal.Sphere(float(r)) for r in radii]
+        for k, j in zip(rows.tolist(), cols.tolist(), strict=True):
+            best = np.inf
+            for gi, g, hull in self.geoms[k]:
+                M = oMg[gi]
+                T1 = coal.Transform3s(M.rotation, M.translation)
+                d = self._distance(hull, T1, spheres[j], T2[j]) if hull is not None else -np.inf
+                if d < self.exact_distance:
+                    d = self._distance(g, T1, spheres[j], T2[j])
+                best = min(best, d)
+            D[k, j] = best
+        return D
+
+
+    def shape_distances(self, q: FloatArray, kin: KinematicState, shapes: Sequence[Any],
+                        use: NDArray[np.bool_]) -> FloatArray:
+        """(L, S) distances at ``q`` between the links (rows of ``robot.capsules`` where
+        ``use``; inf elsewhere) and solids ``shapes`` (:mod:`wbsafe.environment`), with the
+        rule of :meth:`distances` at one threshold: the capsule's contact distance bounds the
+        link's from below, and below ``exact_distance`` Coal's link-geometry distance (the
+        hull first, the mesh where the hull is closer than ``exact_distance``) replaces it.
+        So values below ``exact_distance`` are the true ones, the others lower bounds (a
+        cell keeps many links within ``bound_distance`` of its solids at every step)."""
+        coal, robot = self._coal, self.robot
+        L = len(robot.capsules)
+        D = np.full((L, len(shapes)), np.inf)
+        placed = False
+        for si, shape in enumerate(shapes):
+            c = shape.contacts(kin.a, kin.b, robot.capsule_radius, use, self.bound_distance)
+            np.minimum.at(D[:, si], c.capsule, c.distance)
+            rows = np.nonzero(D[:, si] < self.exact_distance)[0]
+            if not len(rows):
+                continue
+            if not placed:
+                pin.updateGeometryPlacements(robot.model, robot.data, robot.collision_model, robot.collision_data, q)
+                placed = True
+            geom, R, t = shape.coal_object()
+            T2 = coal.Transform3s(R, t)
+            oMg = robot.collision_data.oMg
+            for k in rows.tolist():
+                best = np.inf
+                for gi, g, hull in self.geoms[k]:
+                    M = oMg[gi]
+                    T1 = coal.Transform3s(M.rotation, M.translation)
+                    d = self._distance(hull, T1, geom, T2) if hull is not None else -np.inf
+                    if d < self.exact_distance:
+                        d = self._distance(g, T1, geom, T2)
+                    best = min(best, d)
+                D[k, si] = best
+        return D
+
+
+_KEEP_ALIVE: list[Any] = []
+_GEOMETRY_CACHE: weakref.WeakKeyDictionary[Robot, list[list[tuple[int, Any, Any]]]] = weakref.WeakKeyDictionary()
+
+
+def stand_ins(kin: KinematicState, P: FloatArray, V: FloatArray, radii: FloatArray,
+              halves: Sequence[FloatArray | None]) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+    """The obstacles as the filter sees them at the state ``P``, ``V``: the spheres, then
+    per capsule obstacle and movable link its stand-in sphere at the axis point closest to
+    the link (:meth:`SafetyFilter._capsule_stand_ins`, here from the true state). Returns
+    centres, velocities, radii and owner links (-1: any)."""
+    robot = kin.robot
+    si = [j for j, h in enumerate(halves) if h is None]
+    ci = [j for j, h in enumerate(halves) if h is not None]
+    off, own, which = capsule_obstacle_centres(kin.a, kin.b, ~robot.capsule_fixed, P[ci],
+                                               np.array([halves[j] for j in ci]))
+    src = np.array(ci, dtype=np.int64)[which]
+    return (np.concatenate((P[si], P[src] + off)), np.concatenate((V[si], V[src])),
+            np.concatenate((radii[si], radii[src])), np.concatenate((np.full(len(si), -1, dtype=np.int64), own)))
+
+
+def _link_geometries(robot: Robot) -> list[list[tuple[int, Any, Any]]]:
+    """Per capsule row, its collision geometries with their convex hulls (cached per robot)."""
+    import coal
+
+    cached = _GEOMETRY_CACHE.get(robot)
+    if cached is not None:
+        return cached
+    row = {c.link: k for k, c in enumerate(robot.capsules)}
+    geoms: list[list[tuple[int, Any, Any]]] = [[] for _ in robot.capsules]
+    for gi, go in enumerate(robot.collision_model.geometryObjects):
+        k = row.get(robot.model.frames[go.parentFrame].name)
+        if k is None:
+            continue
+        g = go.geometry
+        hull = _convex_hull(g) if isinstance(g, coal.BVHModelBase) else None
+        geoms[k].append((gi, g, hull))
+    _GEOMETRY_CACHE[robot] = geoms
+    return geoms
+
+
+def _convex_hull(g: Any) -> Any:
+    """The convex hull of a Coal mesh, built on a clone (the robot's own object is left as
+    it is), or None if qhull fails (then the mesh is always queried)."""
+    try:
+        c = g.clone()
+        c.buildConvexHull(False, "Qt")
+        hull = c.convex
+        _KEEP_ALIVE.append(c)  # the hull's owner, in case the binding shares its lifetime
+        return hull
+    except Exception:
+        return None
