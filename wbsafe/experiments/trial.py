@@ -47,7 +47,7 @@ from wbsafe.experiments import metrics
 from wbsafe.experiments.truth import GroundTruthDistance, stand_ins
 from wbsafe.filter import FilterStatus, Obstacle, SafetyFilter
 from wbsafe.nominal import NominalController, make_nominal
-from wbsafe.robot import Robot
+from wbsafe.robot import KinematicState, Robot
 from wbsafe.scenario import NOMINAL_NAMES, SIM_MODES, UNFILTERED, Scenario, load_scenario
 from wbsafe.sim.kinematic import Simulator, make_simulator
 from wbsafe.sim.sensors import CameraReading, CameraSensor, PositionSensor
@@ -336,6 +336,110 @@ def _streams(seed: int, m: int) -> tuple[list[np.random.Generator], np.random.Ge
     return motion, np.random.default_rng(sensor_ss), seeds
 
 
+# ------------------------------------------------------------------------ the steps of a trial
+def _true_distances(truth: GroundTruthDistance, q: FloatArray, kin: KinematicState, P: FloatArray,
+                    radii: FloatArray, halves: list[FloatArray | None], environment: tuple[Any, ...]
+                    ) -> tuple[FloatArray, float]:
+    """Per link, the smallest true distance [m] to the obstacles (spheres, capsules at their
+    true axes) and the cell's solids, and the smallest link-solid distance (inf: no solids;
+    the links on the fixed base are not checked against the cell, they stand on it)."""
+    robot = kin.robot
+    d = np.full(len(robot.capsules), np.inf)
+    spheres = np.array([j for j, h in enumerate(halves) if h is None], dtype=np.int64)
+    if len(spheres):
+        Ps, Rs = P[spheres], radii[spheres]
+        d = truth.distances(q, Ps, Rs, kin.obstacle_pairs(Ps, Rs)).min(axis=1)
+    bars = [StaticCapsule(P[j] - h, P[j] + h, radii[j]) for j, h in enumerate(halves) if h is not None]
+    if bars:
+        d = np.minimum(d, truth.shape_distances(q, kin, bars, np.ones(len(d), dtype=bool)).min(axis=1))
+    d_env = math.inf
+    if environment:
+        de = truth.shape_distances(q, kin, environment, ~robot.capsule_fixed).min(axis=1)
+        d_env = float(de.min())
+        d = np.minimum(d, de)
+    return d, d_env
+
+
+def _true_cbf(barrier: Barrier, u: FloatArray, kin: KinematicState, P: FloatArray, V: FloatArray,
+              radii: FloatArray, halves: list[FloatArray | None], influence: float) -> float:
+    """The largest ``G`` [m^2/s] of the command ``u`` under the true obstacle state over the
+    filter's own pairs (its geometry ``kin``, within ``influence``; capsule obstacles as
+    the stand-ins the filter builds, here at the true state); NaN without such pairs."""
+    if any(h is not None for h in halves):
+        Pt, Vt, Rt, owner = stand_ins(kin, P, V, radii, halves)
+        fp = kin.obstacle_pairs(Pt, Rt, owner=owner)
+    else:
+        Pt, Vt = P, V
+        fp = kin.obstacle_pairs(P, radii)
+    sel = (fp.distance <= influence) & ~kin.robot.capsule_fixed[fp.capsule]
+    if not sel.any():
+        return math.nan
+    geom = PairGeometry.trusted(fp.p[sel], fp.J[sel], fp.d_s[sel], fp.obstacle[sel])
+    return float(np.max(barrier.G(u, geom, Pt[fp.obstacle[sel]], Vt[fp.obstacle[sel]])))
+
+
+class _Perception:
+    """The sensor and one tracker per obstacle (or the oracle: the true state, zero
+    covariance): what the filter is told at each step, with the sensor's and the trackers'
+    counts."""
+
+    def __init__(self, sc: Scenario, sensor_spec: Any, rng: np.random.Generator) -> None:
+        m = len(sc.obstacles)
+        self.radii, self.halves, self.rng = sc.obstacle_radii, sc.obstacle_half_segments, rng
+        self.oracle = bool(sensor_spec.is_oracle)
+        self.sensor: PositionSensor | None = None
+        self.trackers: list[ObstacleTracker] = []
+        if m and not self.oracle:
+            self.sensor = sensor_spec.make_sensor(m, sc.dt)
+            meas_std = sensor_spec.noise_std if sc.tracker.meas_std is None else sc.tracker.meas_std
+            self.trackers = [ObstacleTracker(sc.dt, meas_std, **sc.tracker.tracker_kwargs()) for _ in range(m)]
+        self.camera = isinstance(self.sensor, CameraSensor)
+        self.counts = {"ticks": 0, "dropped": 0, "outliers": 0, "frozen_ticks": 0, "out_of_view": 0, "occluded": 0}
+        self.track_labels: list[str] = []
+
+    def observe(self, k: int, P: FloatArray, V: FloatArray, kin: KinematicState
+                ) -> tuple[list[Obstacle], list[int], FloatArray]:
+        """Step ``k``: the obstacles the filter knows, their indices, and the sensor's
+        deliveries (m, 3) (NaN: none)."""
+        m = len(self.radii)
+        y_all = np.full((m, 3), np.nan)
+        obstacles: list[Obstacle] = []
+        idx: list[int] = []
+        if self.oracle:
+            for j in range(m):
+                obstacles.append(Obstacle.known(P[j], self.radii[j], V[j], self.halves[j]))
+                idx.append(j)
+            self.track_labels += ["oracle"] * m
+            return obstacles, idx, y_all
+        if not m:
+            return obstacles, idx, y_all
+        assert self.sensor is not None
+        robot = kin.robot
+        rd = (self.sensor.measure(k, P, self.rng, (kin.a, kin.b, robot.capsule_radius))  # type: ignore[call-arg]
+              if self.camera else self.sensor.measure(k, P, self.rng))
+        if rd.tick:
+            c = self.counts
+            c["ticks"] += 1
+            c["dropped"] += int(rd.dropped.sum())
+            c["outliers"] += int(rd.outlier.sum())
+            c["frozen_ticks"] += int(rd.frozen)
+            if isinstance(rd, CameraReading):
+                c["out_of_view"] += int(rd.out_of_view.sum())
+                c["occluded"] += int(rd.occluded.sum())
+        for j, trk in enumerate(self.trackers):
+            y = rd.y[j]
+            has = bool(np.all(np.isfinite(y)))
+            if not trk.initialised and not has:
+                self.track_labels.append("unknown")
+                continue
+            R_j = rd.R[j] if isinstance(rd, CameraReading) and has else None
+            b = trk.update(y if has else None, R_j)
+            self.track_labels.append(str(trk.last_status))
+            obstacles.append(Obstacle.from_belief(b, self.radii[j], self.halves[j]))
+            idx.append(j)
+        return obstacles, idx, rd.y
+
+
 def run_trial(
     scenario: Scenario | str,
     method: str | None = None,
@@ -388,8 +492,6 @@ def run_trial(
     if sc.environment:
         fkw.setdefault("environment", sc.environment)
     halves = sc.obstacle_half_segments
-    capsule_obs = [j for j, h in enumerate(halves) if h is not None]
-    sphere_obs = np.array([j for j, h in enumerate(halves) if h is None], dtype=np.int64)
     sf: SafetyFilter | None = None
     if method != UNFILTERED:
         sf = SafetyFilter(robot, method=method, **fkw)
@@ -417,23 +519,15 @@ def run_trial(
     motions = [o.make_motion() for o in sc.obstacles]
     for mo, rg in zip(motions, motion_rngs, strict=True):
         mo.reset(rg)
-    sensor: PositionSensor | None = None
-    trackers: list[ObstacleTracker] = []
-    if m and not oracle:
-        sensor = sensor_spec.make_sensor(m, dt)
-        meas_std = sensor_spec.noise_std if sc.tracker.meas_std is None else sc.tracker.meas_std
-        trackers = [ObstacleTracker(dt, meas_std, **sc.tracker.tracker_kwargs()) for _ in range(m)]
-    camera = isinstance(sensor, CameraSensor)
+    perception = _Perception(sc, sensor_spec, sensor_rng)
 
     truth = GroundTruthDistance(robot, exact_distance=exact_distance)
-    moving = ~robot.capsule_fixed  # the links mounted on the fixed base are not checked against the cell
     n_max = sc.n_steps
     T_cap = n_max + 1
     env_d = np.full(T_cap, np.inf)
     L = len(robot.capsules)
     link_names = tuple(c.link for c in robot.capsules)
     filter_robot = sf.robot if sf is not None else robot  # link-points: the points, not the capsules
-    filter_fixed = filter_robot.capsule_fixed
     link_d = np.full((T_cap, L), np.inf)
     ee_path = np.zeros((T_cap, 3))
     viol = np.zeros(T_cap, dtype=bool)
@@ -445,8 +539,6 @@ def run_trial(
     est = np.full((T_cap, m, 3), np.nan)
     meas = np.full((T_cap, m, 3), np.nan)
     statuses: list[str] = []
-    track_labels: list[str] = []
-    sensor_counts = {"ticks": 0, "dropped": 0, "outliers": 0, "frozen_ticks": 0, "out_of_view": 0, "occluded": 0}
     t_nom, t_dist, t_step = [], [], []
 
     if log is not None:
@@ -469,19 +561,7 @@ def run_trial(
 
         # ---- ground truth distances (exact below exact_distance, lower bounds above)
         td = time.perf_counter()
-        if m:
-            cp = kin.obstacle_pairs(P, radii)
-            if len(sphere_obs):
-                link_d[k] = truth.distances(q, P[sphere_obs], radii[sphere_obs],
-                                            kin.obstacle_pairs(P[sphere_obs], radii[sphere_obs])).min(axis=1)
-            if capsule_obs:
-                bars = [StaticCapsule(P[j] - halves[j], P[j] + halves[j], radii[j]) for j in capsule_obs]
-                all_links = np.ones(L, dtype=bool)
-                link_d[k] = np.minimum(link_d[k], truth.shape_distances(q, kin, bars, all_links).min(axis=1))
-        if sc.environment:
-            d_env = truth.shape_distances(q, kin, sc.environment, moving).min(axis=1)
-            env_d[k] = float(d_env.min())
-            link_d[k] = np.minimum(link_d[k], d_env)
+        link_d[k], env_d[k] = _true_distances(truth, q, kin, P, radii, halves, sc.environment)
         t_dist.append(time.perf_counter() - td)
 
         # ---- outcome checks at this state
@@ -500,37 +580,7 @@ def run_trial(
         radius_k = np.full(m, np.nan)
         if not done:
             # ---- sensing and estimation
-            obstacles: list[Obstacle] = []
-            idx: list[int] = []
-            if oracle:
-                for j in range(m):
-                    obstacles.append(Obstacle.known(P[j], radii[j], V[j], halves[j]))
-                    idx.append(j)
-                track_labels += ["oracle"] * m
-            elif m:
-                assert sensor is not None
-                rd = (sensor.measure(k, P, sensor_rng, (kin.a, kin.b, robot.capsule_radius))  # type: ignore[call-arg]
-                      if camera else sensor.measure(k, P, sensor_rng))
-                meas[k] = rd.y
-                if rd.tick:
-                    sensor_counts["ticks"] += 1
-                    sensor_counts["dropped"] += int(rd.dropped.sum())
-                    sensor_counts["outliers"] += int(rd.outlier.sum())
-                    sensor_counts["frozen_ticks"] += int(rd.frozen)
-                    if isinstance(rd, CameraReading):
-                        sensor_counts["out_of_view"] += int(rd.out_of_view.sum())
-                        sensor_counts["occluded"] += int(rd.occluded.sum())
-                for j, trk in enumerate(trackers):
-                    y = rd.y[j]
-                    has = bool(np.all(np.isfinite(y)))
-                    if not trk.initialised and not has:
-                        track_labels.append("unknown")
-                        continue
-                    R_j = rd.R[j] if isinstance(rd, CameraReading) and has else None
-                    b = trk.update(y if has else None, R_j)
-                    track_labels.append(str(trk.last_status))
-                    obstacles.append(Obstacle.from_belief(b, radii[j], halves[j]))
-                    idx.append(j)
+            obstacles, idx, meas[k] = perception.observe(k, P, V, kin)
             for ob, j in zip(obstacles, idx, strict=True):
                 est[k, j] = ob.position
                 radius_k[j] = barrier.effective_radius(radii[j], ob.belief)
@@ -553,19 +603,9 @@ def run_trial(
 
             # ---- the CBF condition under the true obstacle state, on the filter's own geometry
             if m:
-                fk = kin if filter_robot is robot else filter_robot.kinematics(q)
-                if capsule_obs:  # the capsules' stand-ins at the true state, as the filter builds them
-                    Pt, Vt, Rt, owner = stand_ins(fk, P, V, radii, halves)
-                    fp = fk.obstacle_pairs(Pt, Rt, owner=owner)
-                else:
-                    Pt, Vt = P, V
-                    fp = cp if filter_robot is robot else fk.obstacle_pairs(P, radii)
-                sel = (fp.distance <= influence) & ~filter_fixed[fp.capsule]
-                if sel.any():
-                    geom = PairGeometry.trusted(fp.p[sel], fp.J[sel], fp.d_s[sel], fp.obstacle[sel])
-                    G = barrier.G(u, geom, Pt[fp.obstacle[sel]], Vt[fp.obstacle[sel]])
-                    gmax[k] = float(np.max(G))
-                    viol[k] = gmax[k] > G_TOL
+                gmax[k] = _true_cbf(barrier, u, filter_robot.kinematics(q) if filter_robot is not robot else kin,
+                                    P, V, radii, halves, influence)
+                viol[k] = bool(gmax[k] > G_TOL)
 
         if log is not None:
             log.log_step(
@@ -637,8 +677,8 @@ def run_trial(
         obstacle_position=obs_pos[:T],
         estimate=est[:T],
         measurement=meas[:T],
-        track_counts=metrics.count(track_labels, TRACK_KEYS),
-        sensor_counts=sensor_counts,
+        track_counts=metrics.count(perception.track_labels, TRACK_KEYS),
+        sensor_counts=perception.counts,
         seeds=seeds,
         params=sf.params if sf is not None else {"method": UNFILTERED, "influence_distance": influence},
         timings={
