@@ -66,6 +66,9 @@ def test_rrd_holds_the_entities_with_one_row_per_step(recorded) -> None:  # type
         "/world/obstacles/safety_ball:Ellipsoids3D:half_sizes",
         "/world/target:Points3D:positions",
         f"/distance/{result.link_names[-1]}:Scalars:scalars",
+        "/filter/status:Scalars:scalars",  # the filter's side, logged by the same Recorder code
+        "/command/panda_joint1/u_nom:Scalars:scalars",
+        "/world/active_pairs:LineStrips3D:strips",
     ):
         assert col in cols, col
 
@@ -93,3 +96,51 @@ def test_a_cell_is_drawn_static_and_capsule_obstacles_as_capsules(tmp_path: Path
     assert {f"/world/environment/{i}" for i in range(len(sc.environment))} <= static
     lengths = [c.to_record_batch() for c in store.stream() if c.entity_path == "/world/obstacles/true_capsules"]
     assert sum(b.num_rows for b in lengths) == result.n_steps + 1
+
+
+def test_recorder_logs_your_own_loop(tmp_path: Path) -> None:
+    """Recorder: a hand-written loop (no scenario) with a sphere and a capsule obstacle."""
+    import rerun.chunk as rc
+
+    import wbsafe
+    from wbsafe.viz import Recorder
+
+    robot = wbsafe.Robot.load("panda")
+    sf = wbsafe.SafetyFilter(robot)
+    path = tmp_path / "loop.rrd"
+    rec = Recorder(path, safety=sf)
+    q = robot.home.copy()
+    hand = robot.frame_placement(q).translation
+    cov = np.diag([4e-4] * 3 + [1e-3] * 3)
+    n = 5
+    for k in range(n):
+        ball = wbsafe.Obstacle(np.r_[hand + np.array([0.3 - 0.02 * k, 0.0, 0.0]), -0.2, 0.0, 0.0], cov, 0.05)
+        bar = wbsafe.Obstacle(np.r_[hand + np.array([0.0, 0.45, 0.0]), 0.0, 0.0, 0.0], cov, 0.04,
+                              half_segment=np.array([0.1, 0.0, 0.0]))
+        u_nom = np.full(robot.nv, 0.1)
+        res = sf.solve(q, u_nom, [ball, bar])
+        rec.log(0.01 * k, robot, q, res, [ball, bar], u_nom=u_nom)
+        q = robot.integrate(q, res.u, 0.01)
+    rec.close()
+    store = rc.RrdReader(str(path)).store()
+    cols = set(store.schema().column_names())
+    for col in ("/world/robot/capsules:Capsules3D:radii", "/world/obstacles/estimate:Ellipsoids3D:centers",
+                "/world/obstacles/estimate_capsules:Capsules3D:lengths",
+                "/world/obstacles/covariance:Ellipsoids3D:quaternions",
+                "/world/obstacles/safety_ball:Ellipsoids3D:half_sizes", "/world/active_pairs:LineStrips3D:strips",
+                "/filter/status:Scalars:scalars", "/filter/blend:Scalars:scalars",
+                "/command/panda_joint1/u:Scalars:scalars", "/command/panda_joint1/u_nom:Scalars:scalars",
+                "/filter/distance/panda_hand:Scalars:scalars"):
+        assert col in cols, col
+    meshes = {c.entity_path for c in store.stream() if c.is_static and c.entity_path.startswith("/world/robot/mesh/")}
+    assert len(meshes) >= 7  # one per collision mesh, moved by per-step transforms
+    rows: dict[str, int] = {}
+    for chunk in store.stream():
+        if not chunk.is_static:
+            rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    assert rows["/filter/status"] == rows["/command/panda_joint7/u"] == n
+    assert rows[sorted(meshes)[0]] == n
+    from wbsafe.exceptions import ParameterError
+
+    with pytest.raises(ParameterError, match="path"):
+        Recorder()

@@ -118,6 +118,9 @@ class StepRecord:
         link_distance: (L,) per-link minimum true distance [m].
         u: (nv,) applied command (NaN on the final step, which applies none).
         status: filter status or ``passthrough`` / ``unfiltered`` / ``""`` (final step).
+        result: the step's :class:`~wbsafe.FilterResult` (None: unfiltered or final step);
+        u_nom: (nv,) the nominal command (None on the final step); obstacles: what the
+            filter was told.
     """
 
     k: int
@@ -136,6 +139,9 @@ class StepRecord:
     link_distance: FloatArray
     u: FloatArray
     status: str
+    result: Any = None
+    u_nom: FloatArray | None = None
+    obstacles: tuple[Obstacle, ...] = ()
 
 
 class TrialObserver(Protocol):
@@ -578,6 +584,9 @@ def run_trial(
         u = np.full(robot.nv, np.nan)
         status = ""
         radius_k = np.full(m, np.nan)
+        res = None
+        u_nom = None
+        obstacles: list[Obstacle] = []
         if not done:
             # ---- sensing and estimation
             obstacles, idx, meas[k] = perception.observe(k, P, V, kin)
@@ -626,6 +635,9 @@ def run_trial(
                     link_distance=link_d[k],
                     u=u,
                     status=status,
+                    result=res,
+                    u_nom=u_nom,
+                    obstacles=tuple(obstacles),
                 )
             )
         if done:
