@@ -16,7 +16,7 @@ import pytest
 from wbsafe import Box, ConvexMesh, HalfSpace, Obstacle, Robot, SafetyFilter, StaticCapsule
 from wbsafe.environment import primitive_contacts, shape_from_dict
 from wbsafe.exceptions import NonFiniteError, ParameterError, ShapeError
-from wbsafe.filter import EnvironmentConstraint, FilterStatus
+from wbsafe.filter import EnvironmentConstraint, FilterStatus, InfeasibilityPolicy
 
 NO = (np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)),
       np.zeros((0, 3, 3)), np.zeros((0, 3)))
@@ -71,13 +71,9 @@ def test_compiled_contacts_equal_coal_distances_and_their_rows_a_finite_differen
         kin = panda.kinematics(q)
         use = ~panda.capsule_fixed
         kk, p, n, d = primitive_contacts(kin.a, kin.b, panda.capsule_radius, use, *_tables(shape), np.inf)
-        for i, k in enumerate(kk.tolist()):
-            if isinstance(shape, HalfSpace):  # one contact per end: the distance is the smaller one's
-                if i % 2 or kk[i] != kk[min(i + 1, len(kk) - 1)]:
-                    continue
-                d_k = min(d[i], d[i + 1])
-            else:
-                d_k = d[i]
+        assert len(set(kk.tolist())) == int(use.sum())  # every capsule has its contact
+        for k in sorted(set(kk.tolist())):  # per capsule, the smallest contact distance (a half-space: the ends')
+            d_k = float(d[kk == k].min())
             ref = _coal_distance(shape, kin.a[k], kin.b[k], panda.capsule_radius[k])
             if ref > 0:  # Coal's penetration depth is not a signed distance the same way
                 assert d_k == pytest.approx(ref, abs=1e-6)
@@ -255,3 +251,24 @@ def test_a_table_urdf_becomes_shapes_that_contain_its_geometry(tmp_path) -> None
     assert len(sc.environment) == 7
     with pytest.raises(ParameterError, match="does not exist"):
         shapes_from_urdf(tmp_path / "none.urdf")
+
+
+def test_an_infeasible_step_softens_the_obstacles_not_the_table(panda: Robot) -> None:
+    """A sphere pressing down on the hand right above a table: the step is infeasible; the
+    relaxed command gives way on the (uncertain) obstacle, never on the (known) table."""
+    q = np.array(panda.home, dtype=float)
+    kin = panda.kinematics(q)
+    hand = kin.frame_position()
+    use = ~panda.capsule_fixed
+    lowest = min(float(min(kin.a[k][2] - panda.capsule_radius[k], kin.b[k][2] - panda.capsule_radius[k]))
+                 for k in np.nonzero(use)[0])
+    table = HalfSpace([0, 0, 1], lowest - 0.012)  # 2 mm beyond the 1 cm margin below the lowest link
+    ball = Obstacle(np.r_[hand + np.array([0.0, 0.0, 0.09]), 0.0, 0.0, -0.5], 1e-4 * np.eye(6), 0.05)
+    sf = SafetyFilter(panda, environment=[table], policy=InfeasibilityPolicy(("retry", "slack", "brake")))
+    res = sf.solve(q, np.zeros(panda.nv), [ball])
+    assert res.status == FilterStatus.RELAXED
+    assert res.constraint_margins["environment"].min() >= -1e-7  # the table's rows held
+    fp = res.problem
+    n_obs = len(fp.pairs)
+    assert res.slack.shape == (n_obs + len(fp.linear_h),)
+    assert np.all(res.slack[n_obs:][fp.hard_mask] == 0.0) and res.slack[:n_obs].max() > 0

@@ -11,9 +11,10 @@ within ``influence_distance`` into one CBF row (:class:`EnvironmentConstraint`):
 the same row as a self-collision pair with one side fixed (docs/maths.md, "Static
 geometry"). Shapes:
 
-- :class:`HalfSpace` (a table top, a wall, a floor): closed form, a contact per capsule end
-  (the distance of a capsule to a half-space is the smaller of its two ends', so the two
-  rows together are exact);
+- :class:`HalfSpace` (a table top, a wall, a floor): closed form; the distance of a capsule
+  to a half-space is the smaller of its two ends', so the contact is at the nearer end, and
+  at the farther one too while it is within :data:`HALF_SPACE_BAND` of it (the two rows
+  together are then exact where the ends may swap);
 - :class:`StaticCapsule` (a post, a bar, a pipe): closed-form segment-segment distance;
 - :class:`Box` (a table top, a shelf board): compiled; the box's signed distance is convex
   along the capsule's axis, so a golden-section search finds the closest axis point (Coal's
@@ -135,6 +136,11 @@ def _frame_from_z(axis: FloatArray) -> FloatArray:
     x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
     x /= np.linalg.norm(x)
     return np.column_stack([x, np.cross(z, x), z])
+
+
+#: A half-space's contact at a capsule's farther end is kept while that end is less than this
+#: much farther [m] than the nearer one (it may become the nearer one within a step).
+HALF_SPACE_BAND = 0.02
 
 
 # ----------------------------------------------------------------- compiled contacts
@@ -267,10 +273,14 @@ def primitive_contacts(
         for k in range(K):
             if not use[k]:
                 continue
+            da = hs_n[s_, 0] * a[k, 0] + hs_n[s_, 1] * a[k, 1] + hs_n[s_, 2] * a[k, 2] - hs_off[s_] - radius[k]
+            db = hs_n[s_, 0] * b[k, 0] + hs_n[s_, 1] * b[k, 1] + hs_n[s_, 2] * b[k, 2] - hs_off[s_] - radius[k]
             for e in range(2):
-                x = a[k] if e == 0 else b[k]
-                dd = hs_n[s_, 0] * x[0] + hs_n[s_, 1] * x[1] + hs_n[s_, 2] * x[2] - hs_off[s_] - radius[k]
-                if dd < max_distance:
+                dd = da if e == 0 else db
+                other = db if e == 0 else da
+                # the nearer end; the farther one too while it is within the band (it may take over)
+                if dd < max_distance and (dd <= other or dd - other < HALF_SPACE_BAND):
+                    x = a[k] if e == 0 else b[k]
                     kk[cnt] = k
                     p[cnt, 0], p[cnt, 1], p[cnt, 2] = x[0], x[1], x[2]
                     n[cnt, 0], n[cnt, 1], n[cnt, 2] = hs_n[s_, 0], hs_n[s_, 1], hs_n[s_, 2]
@@ -383,7 +393,8 @@ class HalfSpace:
         ends = np.stack([a[k], b[k]], axis=1).reshape(-1, 3)  # capsule by capsule, a then b
         caps = np.repeat(k, 2)
         d = ends @ self.normal - self.offset - np.repeat(radius[k], 2)
-        keep = d < max_distance
+        other = d.reshape(-1, 2)[:, ::-1].reshape(-1)  # the same capsule's other end
+        keep = (d < max_distance) & ((d <= other) | (d - other < HALF_SPACE_BAND))
         return Contacts(caps[keep].astype(np.int64), ends[keep], np.tile(self.normal, (int(keep.sum()), 1)), d[keep])
 
     def coal_object(self) -> tuple[Any, FloatArray, FloatArray]:

@@ -23,12 +23,13 @@ FloatArray = NDArray[np.float64]
 @njit(cache=True)
 def _relaxed_linear_qp(
     P_u: FloatArray, q_u: FloatArray, lb_u: FloatArray, ub_u: FloatArray, G_rows: FloatArray, h_rows: FloatArray,
-    rho: float,
+    G_hard: FloatArray, h_hard: FloatArray, rho: float,
 ) -> tuple[FloatArray, int, int]:
-    """:meth:`SafetyFilter.relaxed_problem` for linear rows ``G_rows u <= h_rows`` (every
-    softened row of every method is linear), built and solved in one compiled call.
+    """:meth:`InfeasibilityPolicy.relaxed_problem` for linear rows ``G_rows u <= h_rows`` (every
+    softened row of every method is linear) and hard rows ``G_hard u <= h_hard``, built and
+    solved in one compiled call.
 
-    Variables ``[u; t]``, one slack per row: ``G_i u - t_i <= h_i``, ``0 <= t <= big``;
+    Variables ``[u; t]``, one slack per soft row: ``G_i u - t_i <= h_i``, ``0 <= t <= big``;
     cost ``1/2 u^T P_u u + q_u^T u + rho (||t||^2 + sum t)``. Returns ``(x, status, iterations)``.
     """
     nv = q_u.shape[0]
@@ -46,7 +47,9 @@ def _relaxed_linear_qp(
     for i in range(ns):
         big = max(big, abs(h_rows[i]))
     big = 1e3 + 10.0 * big
-    G = np.zeros((ns, n))
+    nh = G_hard.shape[0]
+    G = np.zeros((ns + nh, n))
+    h = np.empty(ns + nh)
     for i in range(ns):
         P[nv + i, nv + i] = 2.0 * rho
         q[nv + i] = rho
@@ -55,7 +58,12 @@ def _relaxed_linear_qp(
         for j in range(nv):
             G[i, j] = G_rows[i, j]
         G[i, nv + i] = -1.0
-    x, _, status, it = solve_qp_dual(P, q, lb, ub, G, h_rows, 0)
+        h[i] = h_rows[i]
+    for i in range(nh):
+        for j in range(nv):
+            G[ns + i, j] = G_hard[i, j]
+        h[ns + i] = h_hard[i]
+    x, _, status, it = solve_qp_dual(P, q, lb, ub, G, h, 0)
     return x, status, it
 
 

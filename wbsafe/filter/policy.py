@@ -10,9 +10,11 @@ policy walks its chain, in order, until one step answers:
 - ``"blend"``: for a cone method, the largest share ``s`` of its robustness that is
   feasible, each cone blended with its softened row (bisection, ``blend_steps``):
   ``relaxed``, ``FilterResult.blend = s``;
-- ``"slack"``: every obstacle row (softened), self-collision, environment and constraint
-  row gets a slack with the penalty ``relax_weight``, the box bounds stay hard (the compiled
-  slack QP, then Clarabel): ``relaxed``;
+- ``"slack"``: every obstacle row (softened), self-collision and constraint row gets a
+  slack with the penalty ``relax_weight``; the box bounds and the static solids' rows stay
+  hard (the solids are known exactly: softening them would trade a certain collision for an
+  uncertain one); if that is infeasible, the solids' rows are softened too. The compiled
+  slack QP, then Clarabel: ``relaxed``;
 - ``"brake"``: ``u = clip(0, lb, ub)``: ``fallback``.
 
 The default chain is all five; a chain must end with ``"brake"`` (the step always returns
@@ -164,21 +166,25 @@ class InfeasibilityPolicy:
         return ConicProblem(prob.P, prob.q, prob.lb, prob.ub, fp.linear_G, fp.linear_h, s * cons.A, s * cons.b,
                             soft.c + s * (cons.c - soft.c), soft.d + s * (cons.d - soft.d))
 
-    def relaxed_problem(self, barrier: _Barrier, fp: FilterProblem) -> ConicProblem:
-        """The relaxed problem of ``fp``: every softened obstacle row and every linear row
-        gets a slack ``t >= 0``.
+    def relaxed_problem(self, barrier: _Barrier, fp: FilterProblem, soften_all: bool = False) -> ConicProblem:
+        """The relaxed problem of ``fp``: every softened obstacle row and every soft linear row
+        gets a slack ``t >= 0``; the static solids' rows stay hard (``soften_all``: they too
+        get slacks).
 
-        Decision vector ``[u (nv); t (P + s + e)]``; cost ``(u - u_nom)^T W (u - u_nom) +
-        relax_weight (||t||^2 + sum t)``; the box bounds on ``u`` stay hard and the slack is
-        bounded only far away, so the problem is always feasible. Slack order: obstacle
-        pairs (as in ``fp.pairs``), then the linear rows (self-collision, environment,
-        constraints). Every softened row is linear (:meth:`relaxation_rows`), so this is a
-        QP; the compiled slack QP of a step is its second assembly (a test holds them equal).
+        Decision vector ``[u (nv); t]``; cost ``(u - u_nom)^T W (u - u_nom) + relax_weight
+        (||t||^2 + sum t)``; the box bounds on ``u`` stay hard and the slack is bounded only far
+        away. Slack order: obstacle pairs (as in ``fp.pairs``), then the soft linear rows
+        (self-collision, constraints; with ``soften_all`` also the environment's, in the order
+        of :attr:`FilterProblem.linear_G`). Every softened row is linear
+        (:meth:`relaxation_rows`), so this is a QP; the compiled slack QP of a step is its
+        second assembly (a test holds them equal).
         """
         prob = fp.problem
         nv = fp.nv
         cons = self.relaxation_rows(barrier, fp)
-        n_obs, n_lin = len(cons), len(fp.linear_h)
+        hard = np.zeros(len(fp.linear_h), dtype=bool) if soften_all else fp.hard_mask
+        soft_G, soft_h = fp.linear_G[~hard], fp.linear_h[~hard]
+        n_obs, n_lin = len(cons), len(soft_h)
         ns = n_obs + n_lin
         n = nv + ns
         rho = self.relax_weight
@@ -186,24 +192,29 @@ class InfeasibilityPolicy:
         P[:nv, :nv] = prob.P
         P[nv:, nv:] = 2.0 * rho * np.eye(ns)
         qv = np.concatenate([prob.q, np.full(ns, rho)])
-        big = 1e3 + 10.0 * float(np.max(np.abs(np.concatenate([fp.linear_h, cons.d, [0.0]]))))
+        big = 1e3 + 10.0 * float(np.max(np.abs(np.concatenate([soft_h, cons.d, [0.0]]))))
         lb = np.concatenate([prob.lb, np.zeros(ns)])
         ub = np.concatenate([prob.ub, np.full(ns, big)])
-        G = np.zeros((ns, n))
+        G = np.zeros((ns + int(hard.sum()), n))
         G[:n_obs, :nv] = -cons.c  # -c u - t <= d
-        G[n_obs:, :nv] = fp.linear_G
+        G[n_obs:ns, :nv] = soft_G
         G[np.arange(ns), nv + np.arange(ns)] = -1.0
-        h = np.concatenate([cons.d, fp.linear_h])
+        G[ns:, :nv] = fp.linear_G[hard]
+        h = np.concatenate([cons.d, soft_h, fp.linear_h[hard]])
         return ConicProblem(P, qv, lb, ub, G, h, np.zeros((0, 0, n)), np.zeros((0, 0)), np.zeros((0, n)), np.zeros(0))
 
     # ----------------------------------------------------------------- the solves
-    def _slack_qp(self, fp: FilterProblem, soft: ConstraintBatch) -> tuple[FloatArray, int, int]:
+    def _slack_qp(self, fp: FilterProblem, soft: ConstraintBatch, soften_all: bool = False
+                  ) -> tuple[FloatArray, int, int]:
         """:meth:`relaxed_problem` built and solved in one compiled call: ``(x = [u; t], status,
         iterations)``, slacks in its order."""
-        rows = np.vstack((-soft.c, fp.linear_G)) if len(soft) else fp.linear_G
-        h = np.concatenate((soft.d, fp.linear_h)) if len(soft) else fp.linear_h
+        hard = np.zeros(len(fp.linear_h), dtype=bool) if soften_all else fp.hard_mask
+        lin_G, lin_h = fp.linear_G[~hard], fp.linear_h[~hard]
+        rows = np.vstack((-soft.c, lin_G)) if len(soft) else lin_G
+        h = np.concatenate((soft.d, lin_h)) if len(soft) else lin_h
         return _relaxed_linear_qp(fp.problem.P, fp.problem.q, fp.lb, fp.ub, np.ascontiguousarray(rows),
-                                  np.ascontiguousarray(h), self.relax_weight)
+                                  np.ascontiguousarray(h), np.ascontiguousarray(fp.linear_G[hard]),
+                                  np.ascontiguousarray(fp.linear_h[hard]), self.relax_weight)
 
     def _solve_blend(self, barrier: _Barrier, fp: FilterProblem, backend: SolverBackend, soft: ConstraintBatch,
                      slack_qp: tuple[FloatArray, int, int] | None) -> tuple[FloatArray, float, str, int] | None:
@@ -233,21 +244,36 @@ class InfeasibilityPolicy:
     def _solve_relaxed(self, barrier: _Barrier, fp: FilterProblem, slack_qp: tuple[FloatArray, int, int] | None
                        ) -> tuple[FloatArray, FloatArray, str, int] | None:
         """The relaxed problem: the compiled slack QP's answer, else the dual QP (DAQP inside
-        if it fails numerically), then Clarabel, on :meth:`relaxed_problem`; None if all fail."""
+        if it fails numerically), then Clarabel, on :meth:`relaxed_problem`; with the solids'
+        rows hard, then (if none of that answers) softened too. None if all fail. The slack
+        returned lists the obstacle pairs, then every linear row (zero for hard rows)."""
         nv = fp.nv
-        if slack_qp is not None:
+        has_hard = bool(fp.hard_mask.any())
+        for soften_all in ((False, True) if has_hard else (True,)):
+            hard = np.zeros(len(fp.linear_h), dtype=bool) if soften_all else fp.hard_mask
+            if slack_qp is None or soften_all != (not has_hard):
+                slack_qp = self._slack_qp(fp, self.relaxation_rows(barrier, fp), soften_all)
             x, status, it = slack_qp
             if status == SOLVED and np.all(np.isfinite(x)):
-                return _clip(x[:nv], fp), np.maximum(x[nv:], 0.0), "dual", it
-        relaxed = self.relaxed_problem(barrier, fp)
-        for solver in (self._dual, self._clarabel):
-            try:
-                sol: Solution = solver.solve(relaxed)
-            except Exception:  # a backend's own failure: the next one
-                continue
-            if sol.found and np.all(np.isfinite(sol.x)):
-                return _clip(sol.x[:nv], fp), np.maximum(sol.x[nv:], 0.0), sol.solver, sol.iterations
+                return _clip(x[:nv], fp), self._slack_vector(fp, x[nv:], hard), "dual", it
+            relaxed = self.relaxed_problem(barrier, fp, soften_all)
+            for solver in (self._dual, self._clarabel):
+                try:
+                    sol: Solution = solver.solve(relaxed)
+                except Exception:  # a backend's own failure: the next one
+                    continue
+                if sol.found and np.all(np.isfinite(sol.x)):
+                    return _clip(sol.x[:nv], fp), self._slack_vector(fp, sol.x[nv:], hard), sol.solver, sol.iterations
         return None
+
+    @staticmethod
+    def _slack_vector(fp: FilterProblem, t: FloatArray, hard: NDArray[np.bool_]) -> FloatArray:
+        """(P + s + e,) the slacks of the obstacle pairs, then of every linear row (0 for hard)."""
+        n_obs = len(t) - int((~hard).sum())
+        out = np.zeros(n_obs + len(hard))
+        out[:n_obs] = np.maximum(t[:n_obs], 0.0)
+        out[n_obs:][~hard] = np.maximum(t[n_obs:], 0.0)
+        return out
 
 
 def _clip(x: FloatArray, fp: FilterProblem) -> FloatArray:

@@ -152,6 +152,17 @@ class FilterProblem:
         """(s + e,) right-hand sides of :attr:`linear_G`."""
         return np.concatenate((self.self_h, self.extra_h)) if len(self.extra_h) else self.self_h
 
+    @functools.cached_property
+    def hard_mask(self) -> NDArray[np.bool_]:
+        """(s + e,) the rows of :attr:`linear_G` an infeasible step keeps hard: the static
+        solids' (``"environment"``), known exactly; the others may be softened."""
+        mask = np.zeros(len(self.linear_h), dtype=bool)
+        start = len(self.self_h)
+        for name, n in self.extra_blocks:
+            mask[start:start + n] = name == "environment"
+            start += n
+        return mask
+
     def residuals(self, u: ArrayLike) -> dict[str, FloatArray]:
         """Constraint residuals at ``u`` (each ``<= 0`` where satisfied), by block:
         ``obstacle``, ``self``, each extra block by name, ``lower``, ``upper``."""

@@ -265,6 +265,8 @@ class SafetyFilter:
             while name in dict(self._extra):
                 name, n = f"{type(con).__name__}#{n}", n + 1
             self._extra.append((name, con))
+        only = self._extra[0][1] if len(self._extra) == 1 else None
+        self._env_only = only if isinstance(only, EnvironmentConstraint) else None
         self._lim_iq, self._lim_iv, self._lim_lo, self._lim_hi = self._limit_indices()
         # the constant arguments of _pairs_rows_bounds, in its order
         caps = robot.capsule_tables
@@ -391,6 +393,9 @@ class SafetyFilter:
                     ) -> tuple[FloatArray, FloatArray, tuple[tuple[str, int], ...]]:
         """The rows of the environment and the user constraints at ``q``, stacked, and their
         blocks ``(name, rows)``."""
+        if self._env_only is not None:  # the common case: static solids only, one compiled call
+            G, h = self._env_only.rows_from_joints(self.robot, q, J_world, oMi)
+            return G, h, (("environment", len(h)),)
         kin: KinematicState | None = None
         Gs, hs, blocks = [], [], []
         for name, con in self._extra:
