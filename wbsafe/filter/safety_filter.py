@@ -234,6 +234,7 @@ class SafetyFilter:
         self._identity = np.eye(robot.nv)
         self._identity.flags.writeable = False  # shared by every step's FilterProblem
         self._no_extra_G, self._no_extra_h = np.zeros((0, robot.nv)), np.zeros(0)
+        self._any_link: dict[int, NDArray[np.int64]] = {}
         self._solver_override = solver
         if isinstance(solver, str):
             backend = make_solver(solver)  # an unknown name fails here, not at the first step
@@ -441,11 +442,13 @@ class SafetyFilter:
                 covs *= np.array([ob.belief.calibration for ob in obstacles])[:, None, None]
         else:
             means, covs, radii = np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros(0)
-        capsules = [i for i, ob in enumerate(obstacles) if ob.half_segment is not None]
+        capsules = [i for i, ob in enumerate(obstacles) if ob.half_segment is not None] if obstacles else []
         if capsules:  # each capsule obstacle becomes one stand-in sphere per link
             means, covs, radii, owner, part_of = self._capsule_stand_ins(oMi, obstacles, capsules, means, covs, radii)
         else:
-            owner, part_of = np.full(len(radii), -1, dtype=np.int64), None
+            if len(radii) not in self._any_link:  # every sphere paired with every link, per obstacle count
+                self._any_link[len(radii)] = np.full(len(radii), -1, dtype=np.int64)
+            owner, part_of = self._any_link[len(radii)], None
         # every pair, the self-collision rows and the box bounds in one compiled call (obstacles
         # are validated at construction; the kernel reads the means' first 3 columns)
         jj, p, d_s, J, self_G, self_h, lb, ub, int_diag, float_diag = _pairs_rows_bounds(
