@@ -24,6 +24,9 @@ geometry"). Shapes:
 
 Every shape also gives its Coal geometry and placement (:meth:`coal_object`), with which the
 trial runner measures the robot's true (mesh) distance to it, and a mesh for drawing.
+
+One module, longer than most: each shape with its compiled contacts and its reference
+(numpy or Coal) side by side, so that a compiled twin and its reference change together.
 """
 
 from __future__ import annotations

@@ -39,6 +39,9 @@ Process noise and prediction times (``docs/maths.md``, "The tracker"):
 - Before the first finite measurement there is no belief: ``update(None)``, a
   non-finite measurement, :meth:`ObstacleTracker.predict` and
   :attr:`ObstacleTracker.belief` raise :class:`~wbsafe.exceptions.NotInitialisedError`.
+
+One module, longer than most: the tracker, its belief, its calibration and the bank of
+trackers, which share the process and measurement models.
 """
 
 from __future__ import annotations

@@ -3,6 +3,11 @@
 One source of truth: the URDF. The Pinocchio model, the capsules (fitted to the URDF's
 own collision geometry) and the true collision geometry used for ground-truth distances
 are all built from it here.
+
+One module, longer than most: the robot and its per-configuration kinematics share the
+capsule tables, the compiled forward-kinematics tables and the fitted model they are made
+from; the capsule fitting itself is :mod:`wbsafe.capsules`, the spec format
+:mod:`wbsafe.robot_spec`, reachability :mod:`wbsafe.reach`.
 """
 
 from __future__ import annotations

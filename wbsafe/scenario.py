@@ -71,6 +71,9 @@ end-effector frame, each segment fixed in one link; prismatic joints add their t
 a target farther than ``R + success_tolerance`` is rejected. (2) Position IK (damped
 least squares within the joint limits, from the start configuration, home and 8 seeded
 random configurations) must bring the end effector within ``success_tolerance``.
+
+One module, longer than most: it is the scenario format's one validator, each key's rule
+beside the dataclass it fills, so that the format can be read (and changed) in one place.
 """
 
 from __future__ import annotations

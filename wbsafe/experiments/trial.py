@@ -24,6 +24,10 @@ Per control step ``k`` (time ``t = k dt``), in this order:
 Randomness: one integer seed; ``SeedSequence(seed)`` spawns one stream for the obstacle
 motions (one child per obstacle) and one for the sensor. The simulators draw nothing, so
 the obstacle and sensor sequences are the same in both modes.
+
+One module, longer than most: the trial's loop (:func:`run_trial`), the functions of its
+steps and its result type, so that a step reads top to bottom in one file; the ground
+truth is :mod:`wbsafe.experiments.truth`.
 """
 
 from __future__ import annotations
