@@ -18,7 +18,7 @@ args = ap.parse_args()
 
 robot = wbsafe.Robot.load("panda")
 cell = [wbsafe.HalfSpace([0, 0, 1], -0.001),  # the bench the robot stands on
-        *shapes_from_urdf(Path(__file__).parent / "cell" / "table.urdf", position=[0.62, 0.0, -0.2]),
+        *shapes_from_urdf(Path(__file__).parent / "table.urdf", position=[0.62, 0.0, -0.2]),
         wbsafe.Box([0.62, 0.0, 0.815], [0.2, 0.45, 0.015])]  # a shelf board
 safety = wbsafe.SafetyFilter(robot, environment=cell, environment_margin=0.01)
 nominal = MinkNominal(robot, dt=0.01, gain=2.0)

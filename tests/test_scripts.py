@@ -27,9 +27,11 @@ def number(pattern: str, text: str) -> float:
 
 
 def test_every_script_is_short_and_tested() -> None:
-    scripts = sorted(p.name for p in SCRIPTS.glob("*.py"))
+    scripts = sorted(p.name for p in SCRIPTS.glob("*.py") if p.name != "__init__.py")
     assert len(scripts) >= 5
     for p in SCRIPTS.glob("*.py"):
+        if p.name == "__init__.py":
+            continue
         assert len(p.read_text().splitlines()) <= 80, p.name
         assert f'"{p.name}"' in Path(__file__).read_text(), f"{p.name} has no test here"
 

@@ -188,7 +188,7 @@ class Robot:
     """A robot arm: Pinocchio model, capsules and self-collision pairs.
 
     Build one with :meth:`from_urdf` (any URDF with collision geometry) or :meth:`load`
-    (a spec in ``wbsafe/robots/``). Per step, call :meth:`kinematics` once and read
+    (a spec in ``robots/``). Per step, call :meth:`kinematics` once and read
     distances and Jacobians from the returned :class:`KinematicState`.
 
     Attributes:

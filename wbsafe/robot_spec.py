@@ -1,4 +1,4 @@
-"""Robot specs: one TOML file per robot in ``wbsafe/robots/``, read into typed dataclasses.
+"""Robot specs: one TOML file per robot in ``robots/``, read into typed dataclasses.
 
 A spec names the URDF (normally from the example-robot-data package, which is installed
 with wbsafe, so nothing is downloaded at run time), the end-effector frame, the home
@@ -18,8 +18,17 @@ from typing import Any
 
 from wbsafe.exceptions import ConfigError, UnknownRobotError
 
-#: Folder of the specs shipped with wbsafe.
-ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
+
+def shipped_dir(package: str) -> Path:
+    """The folder of a data package shipped with wbsafe (``wbsafe.robots``: the top-level
+    ``robots/`` of the source tree, ``wbsafe/robots`` in an installed wheel)."""
+    import importlib.resources
+
+    return Path(str(importlib.resources.files(package)))
+
+
+#: Folder of the robot specs shipped with wbsafe.
+ROBOTS_DIR = shipped_dir("wbsafe.robots")
 
 
 def example_robot_data_share() -> Path:
@@ -70,7 +79,7 @@ class CapsuleOverride:
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """A validated robot spec (see ``wbsafe/robots/*.toml``)."""
+    """A validated robot spec (see ``robots/*.toml``)."""
 
     name: str
     urdf: str
@@ -205,7 +214,7 @@ def parse_robot_spec(data: dict[str, Any], file: Path) -> RobotSpec:
 
 
 def available_robots() -> list[str]:
-    """Names of the robot specs shipped in ``wbsafe/robots/``."""
+    """Names of the robot specs shipped with wbsafe (``robots/`` in the source tree)."""
     return sorted(p.stem for p in ROBOTS_DIR.glob("*.toml"))
 
 

@@ -1,10 +1,10 @@
 """Scenarios: one TOML file per experiment setup, read into validated frozen dataclasses.
 
-A scenario names the robot (a spec in ``wbsafe/robots/``), its start configuration, the
+A scenario names the robot (a spec in ``robots/``), its start configuration, the
 task (one target or a sequence), the obstacles and their motion, the sensor, the rates,
 the time limit and the success / collision rules, and the parameters of the safety
 filter, the nominal controller and the tracker. The shipped ones live in
-``wbsafe/scenarios/``; :func:`load_scenario` takes a name or a path. Every key is
+``scenarios/``; :func:`load_scenario` takes a name or a path. Every key is
 validated once, here; an error (:class:`~wbsafe.exceptions.ConfigError`) names the file,
 the key and the problem, e.g. ``panda-crossing.toml: key 'obstacles[0].radius': expected
 a positive length [m], got -0.1``.
@@ -96,11 +96,11 @@ from wbsafe.reach import chain_reach, position_ik
 from wbsafe.robot import Robot
 from wbsafe.robot_spec import config_error as _err
 from wbsafe.robot_spec import parse_floats as _floats
-from wbsafe.robot_spec import read_robot_spec, read_toml
+from wbsafe.robot_spec import read_robot_spec, read_toml, shipped_dir
 from wbsafe.sim.motion import MotionModel, MotionParamError, check_motion_params, make_motion
 
 #: Folder of the scenarios shipped with wbsafe.
-SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
+SCENARIOS_DIR = shipped_dir("wbsafe.scenarios")
 
 #: Method names besides the barriers: ``none`` applies the nominal command unfiltered.
 UNFILTERED = "none"
@@ -942,7 +942,7 @@ def parse_scenario(
 
 
 def available_scenarios() -> list[str]:
-    """Names of the scenarios shipped in ``wbsafe/scenarios/``."""
+    """Names of the scenarios shipped with wbsafe (``scenarios/`` in the source tree)."""
     return sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
 
 

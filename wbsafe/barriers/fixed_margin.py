@@ -15,7 +15,7 @@ class FixedMarginBarrier(NominalBarrier):
     Args:
         alpha: CBF gain [1/s], ``> 0``. Default 10.
         margin: Fixed margin ``delta_fixed`` [m], ``>= 0``. Default 0.05, the margin of
-            the paper's released code (the paper's released code, wbsafe/scenarios/paper-ur3-released.toml).
+            the paper's released code (the paper's released code, scenarios/paper-ur3-released.toml).
     """
 
     name: ClassVar[str] = "fixed-margin"

@@ -92,7 +92,7 @@ class SweepSpec:
     """What a sweep runs: every (method, sigma, params) cell, ``trials`` trials each.
 
     Attributes:
-        scenario: scenario name (``wbsafe/scenarios``) or file path.
+        scenario: scenario name (``scenarios/``) or file path.
         methods: filter methods (``none`` runs the unfiltered nominal controller).
         sigmas: sensor noise levels [m].
         trials: trials per cell.

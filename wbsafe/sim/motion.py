@@ -292,7 +292,7 @@ class SinusoidMotion(_Analytic):
 
 
 class RandomWalkMotion(MotionModel):
-    """The paper's bounded random walk (the paper's released code, wbsafe/scenarios/paper-ur3-released.toml).
+    """The paper's bounded random walk (the paper's released code, scenarios/paper-ur3-released.toml).
 
     Every :meth:`step`: ``x <- clip(x + U(-step, step)^3, centre - bound, centre + bound)``
     per axis, starting at ``centre``. ``step`` [m] is per call (per control step), as in the
