@@ -59,3 +59,28 @@ def test_an_unwritable_cache_folder_is_skipped(tmp_path, monkeypatch):
     monkeypatch.setenv("WBSAFE_CACHE_DIR", str(blocker))
     robot = _fresh("ur3")  # the fit still works
     assert len(robot.capsules) == 8
+
+
+def test_write_spec_exports_the_fit_and_loads_back_without_fitting(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """`wbsafe inspect URDF --write-spec` (robot_spec.spec_toml): the spec names the URDF by
+    package, records every capsule as an override, and rebuilds the same robot."""
+    import numpy as np
+
+    from wbsafe.cli import main
+    from wbsafe.robot import Robot
+    from wbsafe.robot_spec import example_robot_data_share
+
+    urdf = example_robot_data_share() / "example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"
+    out = tmp_path / "ur5.toml"
+    assert main(["inspect", str(urdf), "--write-spec", str(out)]) == 0
+    text = out.read_text()
+    assert 'urdf = "package://example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"' in text
+    fitted = Robot.from_urdf(urdf)
+    loaded = Robot.load(out)
+    assert [f.source for f in loaded.capsule_fits] == ["override"] * len(loaded.capsules)
+    assert [c.link for c in loaded.capsules] == [c.link for c in fitted.capsules]
+    for c1, c2 in zip(fitted.capsules, loaded.capsules, strict=True):
+        np.testing.assert_allclose(c1.a, c2.a, atol=1e-15)
+        np.testing.assert_allclose(c1.b, c2.b, atol=1e-15)
+        assert c1.radius == c2.radius
+    np.testing.assert_array_equal(loaded.velocity_limit, fitted.velocity_limit)

@@ -8,6 +8,7 @@ import importlib
 import importlib.util
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -27,6 +28,11 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     from wbsafe.robot import Robot
 
     robot = Robot.from_urdf(args.robot) if str(args.robot).endswith(".urdf") else Robot.load(args.robot)
+    if args.write_spec:
+        from wbsafe.robot_spec import spec_toml
+
+        Path(args.write_spec).write_text(spec_toml(robot))
+        print(f"wrote {args.write_spec}: Robot.load({str(args.write_spec)!r}) rebuilds it without fitting")
     print(robot.describe())
     st = robot.kinematics(robot.home)
     ee = st.ee_placement().translation
@@ -61,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "and capsule / true distances to a probe sphere at the home pose.")
     p.add_argument("robot", nargs="?", default="panda",
                    help="robot name, spec file (.toml) or URDF file (.urdf) (default: panda)")
+    p.add_argument("--write-spec", metavar="OUT.toml", default=None,
+                   help="also write a robot spec with the fitted capsules (loads without fitting)")
     p.set_defaults(func=_cmd_inspect)
     for module_name in _COMMAND_MODULES:
         try:

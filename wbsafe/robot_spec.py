@@ -213,6 +213,44 @@ def parse_robot_spec(data: dict[str, Any], file: Path) -> RobotSpec:
     )
 
 
+def spec_toml(robot: Any, description: str = "") -> str:
+    """A robot spec (TOML text) that rebuilds ``robot`` (a :class:`~wbsafe.robot.Robot`)
+    without fitting: its URDF (absolute path), end-effector frame, home configuration, speed
+    limits, and every capsule as a full override (``a``, ``b`` in the link frame [m],
+    ``radius`` [m]). Read it back with :func:`read_robot_spec` / ``Robot.load(path)``; an
+    SRDF, locked joints or self-collision choices are not recorded (add them by hand)."""
+
+    def floats(v: Any) -> str:
+        return "[" + ", ".join(repr(float(x)) for x in v) + "]"
+
+    urdf = Path(robot.urdf_path).resolve()
+    try:  # example-robot-data's files by package, so the spec works in any environment
+        urdf_text = "package://" + str(urdf.relative_to(example_robot_data_share().resolve()))
+    except Exception:  # not under it, or example-robot-data not installed
+        urdf_text = str(urdf)
+    lines = [
+        f"# written by `wbsafe inspect --write-spec` from {robot.urdf_path}",
+        f"name = {json_str(robot.name)}",
+        *( [f"description = {json_str(description)}"] if description else []),
+        f"urdf = {json_str(urdf_text)}",
+        f"ee_frame = {json_str(robot.ee_frame)}",
+        f"home = {floats(robot.home)}",
+        f"velocity_limits = {floats(robot.velocity_limit)}",
+        "",
+    ]
+    for c in robot.capsules:
+        lines += [f"[capsules.{json_str(c.link)}]", f"a = {floats(c.a)}", f"b = {floats(c.b)}",
+                  f"radius = {float(c.radius)!r}", ""]
+    return "\n".join(lines)
+
+
+def json_str(text: str) -> str:
+    """A TOML basic string (JSON's escaping is TOML's for these characters)."""
+    import json
+
+    return json.dumps(str(text))
+
+
 def available_robots() -> list[str]:
     """Names of the robot specs shipped with wbsafe (``robots/`` in the source tree)."""
     return sorted(p.stem for p in ROBOTS_DIR.glob("*.toml"))
