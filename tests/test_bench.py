@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from wbsafe.bench import PARTS, format_table, run_bench
@@ -37,9 +38,10 @@ def test_table_has_one_row_per_method_with_its_own_peer(report: dict) -> None:
     assert len(lines) == 2 + 2
     for line, r in zip(lines[2:], report["results"][0]["methods"], strict=True):
         cells = [c.strip() for c in line.strip("|").split("|")]
-        assert cells[:4] == ["ur3", "2", "none", r["method"]]
-        assert float(cells[11]) == pytest.approx(r["mink"]["median_us"], abs=0.5)
-        assert float(cells[12]) == pytest.approx(r["mink_ratio"], abs=0.005)
+        assert cells[:5] == ["ur3", "2", "sweep", "none", r["method"]]
+        assert float(cells[7]) == pytest.approx(r["step"]["max_us"], abs=0.5) and float(cells[7]) >= float(cells[6])
+        assert float(cells[13]) == pytest.approx(r["mink"]["median_us"], abs=0.5)
+        assert float(cells[14]) == pytest.approx(r["mink_ratio"], abs=0.005)
 
 
 def test_the_cell_scene_adds_three_solids_near_the_sweep_and_their_rows() -> None:
@@ -75,3 +77,19 @@ def test_cli_writes_json_and_rejects_unknown_methods(tmp_path, capsys) -> None:
     assert math.isclose(b["mink_ratio"], b["mink"]["median_us"] / b["step"]["median_us"])
     assert main(["bench", "--methods", "nominal,magic"]) == 2
     assert "unknown method(s) ['magic']" in capsys.readouterr().err
+
+
+def test_the_crowded_scene_is_infeasible_at_every_step() -> None:
+    from wbsafe.bench import crowded_scene, time_filter
+    from wbsafe.robot import Robot
+
+    robot = Robot.load("ur3")
+    scene = crowded_scene(robot, 7, 60)
+    kin = robot.kinematics(scene.q_ref[0])
+    pairs = kin.obstacle_pairs(scene.true_centres[0], np.full(7, scene.radius))
+    gaps = [float(pairs.distance[pairs.obstacle == j].min()) for j in range(7)]
+    assert all(0.005 < g < 0.035 for g in gaps), gaps  # 1-3 cm off the nearest link (a little jitter)
+    r = time_filter(scene, "drcbf-tight", warmup=5)
+    assert r["statuses"] == {"relaxed": 60}
+    assert r["step"]["max_us"] >= r["step"]["p99_us"] >= r["step"]["median_us"] > 0
+

@@ -138,9 +138,45 @@ def cell_environment(scene: BenchScene, gap: float = 0.03) -> list[Any]:
             HalfSpace([0.0, 1.0, 0.0], lo[1] - gap)]
 
 
+#: ``--scene`` choices: the sweep with tracked spheres (:func:`record_scene`), or a crowded
+#: scene where every step is infeasible (:func:`crowded_scene`).
+SCENES = ("sweep", "crowded")
+
+
+def crowded_scene(robot: Robot, n_obstacles: int, steps: int, seed: int = 0, dt: float = 0.004,
+                  radius: float = 0.08, pos_std: float = 0.03, vel_std: float = 0.1) -> BenchScene:
+    """A crowded scene: the arm holds its home configuration while ``n_obstacles`` spheres of
+    ``radius`` [m] hover 1-3 cm off random movable links (each jittering by 2 mm per step),
+    each seen with a belief of position std ``pos_std`` [m] and velocity std ``vel_std``
+    [m/s]: a DR method's constraints are infeasible at every step, so every step is relaxed.
+    Deterministic in ``seed``."""
+    from wbsafe.filter import Obstacle
+
+    rng = np.random.default_rng(seed)
+    q0 = np.array(robot.home, dtype=float)
+    kin = robot.kinematics(q0)
+    movable = np.nonzero(~robot.capsule_fixed)[0]
+    anchors = np.empty((n_obstacles, 3))
+    for j in range(n_obstacles):
+        for _ in range(1000):  # near one link, clear of every link by at least 1 cm
+            k = int(rng.choice(movable))
+            base = kin.a[k] + rng.uniform() * (kin.b[k] - kin.a[k])
+            d = rng.normal(size=3)
+            c = base + d / np.linalg.norm(d) * (robot.capsules[k].radius + radius + rng.uniform(0.01, 0.03))
+            if float(kin.obstacle_pairs(c[None], np.array([radius])).distance.min()) >= 0.01:
+                break
+        anchors[j] = c
+    cov = np.diag([pos_std**2] * 3 + [vel_std**2] * 3)
+    centres = anchors[None] + rng.normal(scale=0.002, size=(steps, n_obstacles, 3))
+    beliefs = [[Obstacle(np.r_[c, 0.0, 0.0, 0.0], cov, radius) for c in cs] for cs in centres]
+    q_ref = np.repeat(q0[None], steps, axis=0)
+    return BenchScene(robot, q_ref, np.zeros((steps, robot.nv)), beliefs, centres, radius, dt)
+
+
 def _stats(x: Sequence[float]) -> dict[str, float]:
     a = np.asarray(x) * 1e6
-    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "mean_us": float(np.mean(a))}
+    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "mean_us": float(np.mean(a)),
+            "max_us": float(np.max(a))}
 
 
 class MinkPeer:
@@ -279,7 +315,7 @@ def memory_check(robot: Robot, steps: int, method: str = "drcbf-tight", n_obstac
 
 def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[str], steps: int,
               mink: bool = True, progress: bool = True, interleave: bool = True,
-              cells: Sequence[str] = ("none",)) -> dict[str, Any]:
+              cells: Sequence[str] = ("none",), scenes: Sequence[str] = ("sweep",)) -> dict[str, Any]:
     """The whole benchmark; returns the JSON-able report.
 
     ``interleave``: mink's loop runs step by step beside each method's (the default: both
@@ -298,10 +334,10 @@ def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[st
         from wbsafe.robot import Robot
 
         robot = Robot.load(name)
-        for m in counts:
+        for m, kind in [(m, kind) for m in counts for kind in scenes]:
             if progress:
-                print(f"[bench] {name}, {m} sphere(s): recording {steps} steps ...", flush=True)
-            scene = record_scene(robot, m, steps)
+                print(f"[bench] {name}, {m} sphere(s), {kind} scene: recording {steps} steps ...", flush=True)
+            scene = record_scene(robot, m, steps) if kind == "sweep" else crowded_scene(robot, m, steps)
             peer = MinkPeer(scene) if mink and interleave else None
             rows = []
             env = cell_environment(scene) if "cell" in cells else []
@@ -326,16 +362,16 @@ def run_bench(robots: Sequence[str], counts: Sequence[int], methods: Sequence[st
                 if progress:
                     print(f"[bench]   {'mink alone':13s} median {alone['median_us']:7.1f} us  "
                           f"p99 {alone['p99_us']:7.1f} us", flush=True)
-            out["results"].append({"robot": name, "obstacles": m, "methods": rows})
+            out["results"].append({"robot": name, "obstacles": m, "scene": kind, "methods": rows})
     return out
 
 
 def format_table(report: dict[str, Any]) -> str:
     """A Markdown table of a :func:`run_bench` report."""
     lines = [
-        "| robot | spheres | cell | method | step median [µs] | p99 [µs] | kin [µs] | geom [µs] | assembly [µs] | "
-        "solve [µs] | active [% of steps] | mink median [µs] | mink / filter |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| robot | spheres | scene | cell | method | step median [µs] | p99 [µs] | max [µs] | kin [µs] | geom [µs] | "
+        "assembly [µs] | solve [µs] | active [% of steps] | mink median [µs] | mink / filter |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for e in report["results"]:
         for r in e["methods"]:
@@ -343,9 +379,10 @@ def format_table(report: dict[str, Any]) -> str:
             peer = r.get("mink") or e.get("mink", {}).get("step", {})
             mk = peer.get("median_us", float("nan"))
             lines.append(
-                f"| {e['robot']} | {e['obstacles']} | {r.get('cell', 'none')} | {r['method']} | "
-                f"{r['step']['median_us']:.0f} | "
-                f"{r['step']['p99_us']:.0f} | {r['kinematics']['median_us']:.0f} | {r['geometry']['median_us']:.0f} | "
+                f"| {e['robot']} | {e['obstacles']} | {e.get('scene', 'sweep')} | {r.get('cell', 'none')} | "
+                f"{r['method']} | {r['step']['median_us']:.0f} | "
+                f"{r['step']['p99_us']:.0f} | {r['step'].get('max_us', float('nan')):.0f} | "
+                f"{r['kinematics']['median_us']:.0f} | {r['geometry']['median_us']:.0f} | "
                 f"{r['assembly']['median_us']:.0f} | {r['solve']['median_us']:.0f} | {r['active_share']:.0%} | "
                 f"{mk:.0f} | {r.get('mink_ratio', float('nan')):.2f} |"
             )
@@ -360,12 +397,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if unknown:
         print(f"wbsafe bench: unknown method(s) {unknown}; expected some of {METHODS}", file=sys.stderr)
         return 2
+    scenes = [s for s in args.scene.split(",") if s]
+    if not scenes or set(scenes) - set(SCENES):
+        print(f"wbsafe bench: --scene takes some of {list(SCENES)}; got {args.scene!r}", file=sys.stderr)
+        return 2
     cells = [s for s in args.cells.split(",") if s]
     if not cells or set(cells) - set(CELLS):
         print(f"wbsafe bench: --cells takes some of {list(CELLS)}; got {args.cells!r}", file=sys.stderr)
         return 2
     report = run_bench(robots, counts, methods, args.steps, mink=not args.no_mink,
-                       interleave=args.mink_timing == "interleaved", cells=cells)
+                       interleave=args.mink_timing == "interleaved", cells=cells, scenes=scenes)
     if args.memory:
         print(f"[bench] memory: {args.memory} steps of drcbf-tight on {robots[-1]} with 7 spheres ...", flush=True)
         from wbsafe.robot import Robot
@@ -397,6 +438,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated methods (default: all)")
     p.add_argument("--steps", type=int, default=2000, help="timed steps per configuration (default: 2000)")
     p.add_argument("--no-mink", action="store_true", help="skip the mink comparison")
+    p.add_argument("--scene", default="sweep", help="comma-separated: sweep (tracked spheres around a moving "
+                   "arm), crowded (beliefs of 3 cm / 0.1 m/s on spheres 1-3 cm off the links: every step "
+                   "infeasible) (default: sweep)")
     p.add_argument("--cells", default="none", help="comma-separated: none (the scene alone), cell (with a table "
                    "and two walls, see cell_environment); each method runs in each (default: none)")
     p.add_argument("--mink-timing", choices=["interleaved", "separate"], default="interleaved",
