@@ -272,3 +272,42 @@ def test_an_infeasible_step_softens_the_obstacles_not_the_table(panda: Robot) ->
     n_obs = len(fp.pairs)
     assert res.slack.shape == (n_obs + len(fp.linear_h),)
     assert np.all(res.slack[n_obs:][fp.hard_mask] == 0.0) and res.slack[:n_obs].max() > 0
+
+
+def test_block_names_and_hard_rows_do_not_depend_on_how_the_solids_were_passed(panda: Robot) -> None:
+    """The solids' rows are hard whether passed as environment= or as an EnvironmentConstraint
+    beside other constraints; a user class may not take a built-in residual name; a
+    constraint with no rows this step may return empty lists; a shared policy follows each
+    filter's own kappa."""
+    q = np.array(panda.home, dtype=float)
+
+    class lower:  # the name of a built-in residual block
+        def rows(self, q, kin):  # type: ignore[no-untyped-def]
+            return np.zeros((1, panda.nv)), np.ones(1)
+
+    class Nothing:
+        def rows(self, q, kin):  # type: ignore[no-untyped-def]
+            return [], []
+
+    table = HalfSpace([0, 0, 1], 0.0)
+    env = EnvironmentConstraint([table], alpha=10.0)
+    a = SafetyFilter(panda, constraints=[env, lower(), Nothing()]).solve(q, np.zeros(panda.nv), [])
+    b = SafetyFilter(panda, environment=[table], constraints=[lower()]).solve(q, np.zeros(panda.nv), [])
+    for res in (a, b):
+        fp = res.problem
+        hard = {name: h for name, _n, h in fp.extra_blocks}
+        assert sum(hard.values()) == 1 and fp.hard_mask.sum() == sum(n for _, n, h in fp.extra_blocks if h) > 0
+        assert "lower#2" in res.constraint_margins and res.constraint_margins["lower#2"].shape == (1,)
+        assert fp.residuals(res.u)["lower"].shape == (panda.nv,)  # the box bounds keep their name
+    assert a.constraint_margins["Nothing"].shape == (0,)
+    policy = InfeasibilityPolicy()
+    kin = panda.kinematics(q)
+    ob = Obstacle(np.r_[kin.frame_position() + np.array([0.12, 0.0, 0.0]), 0, 0, 0], 1e-3 * np.eye(6), 0.05)
+    rows = {}
+    for kappa in (0.5, 2.0):
+        shared = SafetyFilter(panda, "drcbf-tight", kappa=kappa, policy=policy)
+        own = SafetyFilter(panda, "drcbf-tight", kappa=kappa)
+        fp = shared.build(q, np.zeros(panda.nv), [ob])
+        rows[kappa] = shared.relaxation_rows(fp).d
+        np.testing.assert_allclose(rows[kappa], own.relaxation_rows(own.build(q, np.zeros(panda.nv), [ob])).d)
+    assert np.all(rows[2.0] < rows[0.5])  # the larger kappa's softened rows are tighter

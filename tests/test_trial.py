@@ -266,3 +266,22 @@ def test_static_solids_are_truth_for_the_collision_check_and_kept_by_the_filter(
     d = kept.to_row()["min_environment_distance"]
     assert 0.02 - 5e-3 <= d < 0.05  # the margin (up to the discrete step), and pressed against it
     assert np.isfinite(kept.environment_distance).all() and kept.min_distance == pytest.approx(d)
+
+
+def test_truth_distances_to_far_solids_and_capsules_are_finite_lower_bounds() -> None:
+    """Beyond the bound distance a solid's distance is the capsule bound (finite, below the
+    true one), as for spheres: a far capsule obstacle and a far wall are not inf."""
+    from wbsafe.environment import HalfSpace, StaticCapsule
+    from wbsafe.experiments.truth import GroundTruthDistance
+    from wbsafe.robot import Robot
+
+    robot = Robot.load("panda")
+    q = np.array(robot.home, dtype=float)
+    kin = robot.kinematics(q)
+    gt = GroundTruthDistance(robot, exact_distance=0.05)
+    far = [StaticCapsule([1.5, 0.0, 0.5], [1.5, 0.01, 0.5], 0.05), HalfSpace([-1.0, 0.0, 0.0], -2.0)]
+    D = gt.shape_distances(q, kin, far, ~robot.capsule_fixed)
+    moving = ~robot.capsule_fixed
+    assert np.all(np.isfinite(D[moving])) and np.all(D[moving] > 0.5)
+    exact = robot.true_distances(q, np.array([[1.5, 0.005, 0.5]]), np.array([0.05]))[:, 0]
+    assert np.all(D[moving, 0] <= exact[moving] + 0.01)  # a lower bound (the capsule's)

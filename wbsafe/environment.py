@@ -125,20 +125,21 @@ def _positive(value: float, name: str, owner: str) -> float:
     return x
 
 
-def _segment_points(a: FloatArray, b: FloatArray, x: FloatArray) -> FloatArray:
-    """(c, 3) points of segments ``[a_i, b_i]`` closest to ``x_i``."""
-    u = b - a
-    L2 = np.einsum("ij,ij->i", u, u)
-    t = np.where(L2 > 1e-24, np.einsum("ij,ij->i", x - a, u) / np.maximum(L2, 1e-24), 0.0)
-    return a + np.clip(t, 0.0, 1.0)[:, None] * u
-
-
 def _frame_from_z(axis: FloatArray) -> FloatArray:
-    """A rotation whose z column is the unit vector ``axis``."""
-    z = axis / np.linalg.norm(axis)
-    x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
+    """A rotation whose z column is the unit vector along ``axis`` (scalar arithmetic: this
+    runs per capsule per step for Coal's shapes)."""
+    ax, ay, az = float(axis[0]), float(axis[1]), float(axis[2])
+    n = math.sqrt(ax * ax + ay * ay + az * az)
+    zx, zy, zz = ax / n, ay / n, az / n
+    # x = z cross e, e = e_x unless z is close to it
+    if abs(zx) < 0.9:
+        xx, xy, xz = 0.0, zz, -zy
+    else:
+        xx, xy, xz = -zz, 0.0, zx
+    m = math.sqrt(xx * xx + xy * xy + xz * xz)
+    xx, xy, xz = xx / m, xy / m, xz / m
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+    return np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])
 
 
 #: A half-space's contact at a capsule's farther end is kept while that end is less than this
@@ -474,33 +475,39 @@ class _CoalShape:
         object.__setattr__(self, "_bound", float(bound))
         object.__setattr__(self, "_req", coal.DistanceRequest())
         object.__setattr__(self, "_res", coal.DistanceResult())
+        object.__setattr__(self, "_capsules", {})  # coal.Capsule per (radius, length): links keep theirs
 
     def contacts(self, a: FloatArray, b: FloatArray, radius: FloatArray, use: NDArray[np.bool_],
                  max_distance: float) -> Contacts:
         coal = self._coal  # type: ignore[attr-defined]
         mid = 0.5 * (a + b)
-        half = 0.5 * np.linalg.norm(b - a, axis=1)
+        axis = b - a
+        length = np.sqrt(np.einsum("ij,ij->i", axis, axis))
         # a cheap lower bound first: the capsule's bounding sphere against the solid's
-        near = use & (np.linalg.norm(mid - self._t, axis=1) - half - radius - self._bound < max_distance)
+        near = use & (np.linalg.norm(mid - self._t, axis=1) - 0.5 * length - radius - self._bound < max_distance)
         kk, pts, ns, ds = [], [], [], []
-        res, req = self._res, self._req  # type: ignore[attr-defined]
+        res, req, caps = self._res, self._req, self._capsules  # type: ignore[attr-defined]
         for k in np.nonzero(near)[0].tolist():
-            axis = b[k] - a[k]
-            L = float(np.linalg.norm(axis))
-            R = _frame_from_z(axis) if L > 1e-12 else np.eye(3)
+            L, r = float(length[k]), float(radius[k])
+            R = _frame_from_z(axis[k]) if L > 1e-12 else np.eye(3)
+            cap = caps.get((r, L))
+            if cap is None:
+                cap = caps[(r, L)] = coal.Capsule(r, L)
             res.clear()
-            d = float(coal.distance(coal.Capsule(float(radius[k]), L), coal.Transform3s(R, mid[k]), self._geom,
-                                    self._T, req, res))  # type: ignore[attr-defined]
+            d = float(coal.distance(cap, coal.Transform3s(R, mid[k]), self._geom, self._T, req,  # type: ignore[attr-defined]
+                                    res))
             if d >= max_distance:
                 continue
-            on_shape = np.asarray(res.getNearestPoint2(), dtype=float)
-            p = _segment_points(a[k][None], b[k][None], on_shape[None])[0]
-            v = p - on_shape
-            nv = float(np.linalg.norm(v))
+            w = np.asarray(res.getNearestPoint2(), dtype=float)  # the witness on the solid
+            ak, uk = a[k], axis[k]
+            t = min(max(float((w - ak) @ uk) / (L * L), 0.0), 1.0) if L > 1e-12 else 0.0
+            p = ak + t * uk  # the axis point closest to it
+            v = p - w
+            nv = math.sqrt(float(v @ v))
             n = v / nv if nv > 1e-9 and d > 0 else -np.asarray(res.normal, dtype=float)
             kk.append(k)
             pts.append(p)
-            ns.append(n / max(float(np.linalg.norm(n)), 1e-12))
+            ns.append(n)
             ds.append(d)
         if not kk:
             return Contacts.empty()
@@ -537,6 +544,8 @@ class Box(_CoalShape):
             raise ShapeError(f"Box: rotation must have shape (3, 3), got {R.shape}")
         if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise ParameterError("Box: rotation must be a rotation matrix (orthonormal, det +1)")
+        R = R.copy()
+        R.flags.writeable = False
         object.__setattr__(self, "center", c)
         object.__setattr__(self, "half_extents", h)
         object.__setattr__(self, "rotation", R)
@@ -595,6 +604,8 @@ class ConvexMesh(_CoalShape):
         m.addTriangles(hull.simplices.astype(np.int64))
         m.endModel()
         m.buildConvexHull(False, "Qt")
+        v = v.copy()
+        v.flags.writeable = False
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "_model", m)  # the owner of the convex hull
         object.__setattr__(self, "_triangles", hull.simplices.astype(np.int64))

@@ -104,7 +104,7 @@ class GroundTruthDistance:
         D = np.full((L, len(shapes)), np.inf)
         placed = False
         for si, shape in enumerate(shapes):
-            c = shape.contacts(kin.a, kin.b, robot.capsule_radius, use, self.bound_distance)
+            c = shape.contacts(kin.a, kin.b, robot.capsule_radius, use, np.inf)  # every capsule's bound
             np.minimum.at(D[:, si], c.capsule, c.distance)
             rows = np.nonzero(D[:, si] < self.exact_distance)[0]
             if not len(rows):

@@ -61,6 +61,8 @@ def check_rows(name: str, G: ArrayLike, h: ArrayLike, nv: int) -> tuple[FloatArr
         ha = ha.reshape(1)
     if Ga.ndim == 1 and Ga.shape[0] == nv:
         Ga = Ga[None]
+    if Ga.size == 0 and ha.size == 0:  # no rows this step, however they were spelled
+        return np.zeros((0, nv)), np.zeros(0)
     if Ga.ndim != 2 or Ga.shape[1] != nv or ha.shape != (Ga.shape[0],):
         raise ShapeError(f"constraint {name}: rows() must return G (r, {nv}) and h (r,); got {Ga.shape} and "
                          f"{ha.shape}")

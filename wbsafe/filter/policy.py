@@ -37,7 +37,7 @@ from wbsafe.exceptions import ParameterError
 from wbsafe.filter._kernels import _INFEASIBLE, _relaxed_linear_qp
 from wbsafe.filter.results import FilterProblem, FilterStatus
 from wbsafe.solvers import ConicProblem, Solution, SolverBackend, make_solver
-from wbsafe.solvers.dual_qp import SOLVED
+from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED
 
 if TYPE_CHECKING:
     from wbsafe.barriers.base import Barrier as _Barrier
@@ -83,6 +83,7 @@ class InfeasibilityPolicy:
         self._dual = make_solver("dual")  # the slack QP's first Python solver (DAQP inside if it fails)
         self._clarabel = make_solver("clarabel")
         self._relax_barrier: Barrier | None = None
+        self._relax_key: tuple[float, float, float] | None = None
 
     @property
     def blend_steps(self) -> int:
@@ -144,12 +145,14 @@ class InfeasibilityPolicy:
         cons = fp.obstacle_constraints
         if not barrier.has_cones or not len(cons):
             return cons
-        if self._relax_barrier is None or self._relax_barrier.alpha != barrier.alpha:
-            kappa = float(getattr(barrier, "kappa", _DEFAULT_KAPPA))
-            self._relax_barrier = DrRadiusBarrier(alpha=barrier.alpha, margin=max(barrier.margin, self.relax_margin),
-                                                  kappa=kappa)
+        kappa = float(getattr(barrier, "kappa", _DEFAULT_KAPPA))
+        key = (float(barrier.alpha), max(float(barrier.margin), self.relax_margin), kappa)
+        if self._relax_key != key:  # a policy may serve several filters, or change its margin
+            self._relax_barrier = DrRadiusBarrier(alpha=key[0], margin=key[1], kappa=key[2])
+            self._relax_key = key
         p = fp.pairs
         geom = PairGeometry.trusted(p.p, p.J, p.d_s, p.obstacle)
+        assert self._relax_barrier is not None
         return self._relax_barrier.constraints_from_arrays(geom, fp.means, fp.covs)
 
     def blended_problem(self, barrier: _Barrier, fp: FilterProblem, share: float,
@@ -256,6 +259,8 @@ class InfeasibilityPolicy:
             x, status, it = slack_qp
             if status == SOLVED and np.all(np.isfinite(x)):
                 return _clip(x[:nv], fp), self._slack_vector(fp, x[nv:], hard), "dual", it
+            if status == INFEASIBLE and not soften_all:
+                continue  # the hard rows cannot hold: soften them (no other solver can do better)
             relaxed = self.relaxed_problem(barrier, fp, soften_all)
             for solver in (self._dual, self._clarabel):
                 try:

@@ -55,7 +55,7 @@ class _StepArrays(NamedTuple):
     self_h: FloatArray
     extra_G: FloatArray  # environment and user-constraint rows (see FilterProblem)
     extra_h: FloatArray
-    extra_blocks: tuple[tuple[str, int], ...]
+    extra_blocks: tuple[tuple[str, int, bool], ...]
     P: FloatArray
     q_cost: FloatArray
     G: FloatArray  # linear block of the problem: self rows, extra rows, obstacle rows without a cone part
@@ -102,7 +102,8 @@ class FilterProblem:
         self_G, self_h: (s, nv), (s,) self-collision rows ``self_G u <= self_h``.
         extra_G, extra_h: (e, nv), (e,) the rows of the static environment and of the user
             constraints, ``extra_G u <= extra_h``, in the blocks ``extra_blocks``
-            (``(name, rows)`` in order: ``"environment"``, then each constraint's class name).
+            (``(name, rows, hard)`` in order: ``"environment"``, then each constraint's class
+            name; ``hard``: the static solids' rows, kept hard when a step is relaxed).
         problem: the same as one :class:`ConicProblem` for a backend.
 
     The deterministic linear rows (:attr:`linear_G`, :attr:`linear_h`) are the self rows
@@ -123,7 +124,7 @@ class FilterProblem:
     extra_G: FloatArray
     extra_h: FloatArray
     problem: ConicProblem
-    extra_blocks: tuple[tuple[str, int], ...] = ()
+    extra_blocks: tuple[tuple[str, int, bool], ...] = ()
     capsule_links: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     means: FloatArray = field(default_factory=lambda: np.zeros((0, 6)))
@@ -158,8 +159,8 @@ class FilterProblem:
         solids' (``"environment"``), known exactly; the others may be softened."""
         mask = np.zeros(len(self.linear_h), dtype=bool)
         start = len(self.self_h)
-        for name, n in self.extra_blocks:
-            mask[start:start + n] = name == "environment"
+        for _name, n, hard in self.extra_blocks:
+            mask[start:start + n] = hard
             start += n
         return mask
 
@@ -170,7 +171,7 @@ class FilterProblem:
         out = {"obstacle": self.obstacle_constraints.residual(uu), "self": self.self_G @ uu - self.self_h}
         extra = self.extra_G @ uu - self.extra_h
         start = 0
-        for name, n in self.extra_blocks:
+        for name, n, _hard in self.extra_blocks:
             out[name] = extra[start:start + n]
             start += n
         out["lower"] = self.lb - uu
@@ -191,8 +192,9 @@ class FilterResult:
         u: (nv,) safe joint velocities [rad/s], always finite and inside the box bounds.
         status: :class:`FilterStatus`.
         solver: backend that produced ``u`` ("passthrough" when ``u_nom`` was feasible).
-        slack: (P + s,) slacks of the relaxed problem (zeros unless it ran),
-            obstacle pairs first, then self-collision pairs.
+        slack: (P + s + e,) slacks of the relaxed problem (zeros unless it ran): obstacle
+            pairs first, then every linear row (self-collision, environment, constraints; 0
+            for the rows kept hard).
         nominal_valid: False when ``u_nom`` was non-finite and replaced by zeros.
         iterations: solver iterations (cutting planes: outer rounds).
         timings: seconds spent in ``kinematics``, ``geometry``, ``assembly``, ``solve``,
@@ -265,7 +267,7 @@ class FilterResult:
         ``"environment"`` (one row per contact, :class:`~wbsafe.filter.EnvironmentConstraint`)
         and each user constraint's class name (see ``SafetyFilter(constraints=...)``)."""
         res = self.problem.residuals(self.u)
-        return {name: -res[name] for name, _ in self.problem.extra_blocks}
+        return {name: -res[name] for name, _n, _hard in self.problem.extra_blocks}
 
     @property
     def pair_links(self) -> list[str]:

@@ -69,6 +69,9 @@ from wbsafe.solvers.cutting_planes import CuttingPlaneBackend
 
 FloatArray = NDArray[np.float64]
 
+#: residual block names of every problem; a constraint class of one of these names gets a suffix
+_RESERVED_BLOCKS = frozenset({"obstacle", "self", "lower", "upper", "environment"})
+
 __all__ = ["AUTO_KAPPA", "AUTO_KAPPA_METHODS", "BLEND_STEPS", "DEFAULTS", "GEOMETRIES", "RELAX_MARGIN",
            "SafetyFilter"]
 
@@ -263,7 +266,7 @@ class SafetyFilter:
                 raise ParameterError(f"constraints[{i}] must have a method rows(q, kin) -> (G, h); got "
                                      f"{type(con).__name__}")
             name, n = type(con).__name__, 2
-            while name in dict(self._extra):
+            while name in dict(self._extra) or name in _RESERVED_BLOCKS:
                 name, n = f"{type(con).__name__}#{n}", n + 1
             self._extra.append((name, con))
         only = self._extra[0][1] if len(self._extra) == 1 else None
@@ -391,12 +394,12 @@ class SafetyFilter:
                 np.concatenate((si, src)))
 
     def _extra_rows(self, q: FloatArray, J_world: FloatArray, oMi: FloatArray
-                    ) -> tuple[FloatArray, FloatArray, tuple[tuple[str, int], ...]]:
+                    ) -> tuple[FloatArray, FloatArray, tuple[tuple[str, int, bool], ...]]:
         """The rows of the environment and the user constraints at ``q``, stacked, and their
-        blocks ``(name, rows)``."""
+        blocks ``(name, rows, hard)`` (hard: static solids, kept when a step is relaxed)."""
         if self._env_only is not None:  # the common case: static solids only, one compiled call
             G, h = self._env_only.rows_from_joints(self.robot, q, J_world, oMi)
-            return G, h, (("environment", len(h)),)
+            return G, h, ((self._extra[0][0], len(h), True),)
         kin: KinematicState | None = None
         Gs, hs, blocks = [], [], []
         for name, con in self._extra:
@@ -408,7 +411,7 @@ class SafetyFilter:
                 G, h = check_rows(name, *con.rows(q, kin), self.robot.nv)
             Gs.append(G)
             hs.append(h)
-            blocks.append((name, len(h)))
+            blocks.append((name, len(h), isinstance(con, EnvironmentConstraint)))  # known solids stay hard
         return np.vstack(Gs), np.concatenate(hs), tuple(blocks)
 
     def _step_arrays(self, q: ArrayLike, u_nom: ArrayLike, obstacles: Sequence[Obstacle]) -> _StepArrays:
@@ -489,8 +492,9 @@ class SafetyFilter:
     def warmup(self) -> dict[str, int]:
         """Run every path of :meth:`solve` once on synthetic scenes at the home pose, so that
         no later step pays for compiling it: a pass-through step, a solved step with active
-        constraints, an infeasible step (relaxed: the blend for a cone method, then the slack
-        problem with ``blend_steps = 0``) and a non-finite nominal command (the brake).
+        constraints, a capsule obstacle, an infeasible step (relaxed: the blend for a cone
+        method, then the slack problem with ``blend_steps = 0``) and a non-finite nominal
+        command (the brake).
 
         The filter's parameters and results are unchanged by it (the compiled code and the
         solvers' caches are all it leaves). Returns how often each ``status/solver`` was seen.
@@ -528,6 +532,7 @@ class SafetyFilter:
         run(toward, [near])
         run(zero, [mid])
         run(toward, [near, inside])
+        run(toward, [Obstacle(near.mean, cov, 0.05, half_segment=0.1 * out)])  # a capsule obstacle's stand-ins
         steps = self.blend_steps
         try:
             object.__setattr__(self, "blend_steps", 0)
