@@ -522,3 +522,20 @@ def test_spec_paths_are_relative_to_the_spec_file(tmp_path, monkeypatch) -> None
     monkeypatch.chdir(tmp_path)  # not the spec's folder
     robot = Robot.load(str(spec))
     assert robot.urdf_path == sub / "tri.urdf" and robot.nq == 2
+
+
+def test_numpy_segment_distances_equal_the_compiled_ones() -> None:
+    """robot.segment_distances (used when a robot loads, no kernel) is the compiled
+    closest_segment_segment's twin: equal on random segments, points and parallel pairs."""
+    from wbsafe.geometry import segment_pairs
+    from wbsafe.robot import segment_distances
+
+    rng = np.random.default_rng(4)
+    n = 400
+    a = rng.normal(size=(2 * n, 3))
+    b = a + rng.normal(size=(2 * n, 3)) * rng.choice([0.0, 1.0], size=(2 * n, 1), p=[0.1, 0.9])  # some points
+    b[:40] = a[:40] + (a[n:n + 40] - b[n:n + 40]) * -1.0  # some parallel to their partner
+    pairs = np.column_stack([np.arange(n), np.arange(n, 2 * n)])
+    rows, _, _, dist, _ = segment_pairs(a, b, np.zeros(2 * n), pairs, np.full(2 * n, 1e9), np.inf)
+    assert len(rows) == n
+    np.testing.assert_allclose(segment_distances(a[:n], b[:n], a[n:], b[n:]), dist, rtol=0, atol=1e-9)

@@ -69,7 +69,7 @@ def main() -> int:
         _, out = timed([py, "-c", load], env)
         imports, loading = map(float, out.strip().splitlines()[-1].split())
         rows["import wbsafe.robot (Pinocchio, Coal, numba) in a new process [s]"] = imports
-        rows["then Robot.load('panda'), fits and kernels cached [s]"] = loading
+        rows["then Robot.load('panda'), fits cached [s]"] = loading
         _, out = timed([py, "-c", STEPS_CODE], env)
         worst, seen = out.strip().splitlines()[-1].split(" ", 1)
         rows["slowest of 1000 steps after warmup() [ms]"] = float(worst)

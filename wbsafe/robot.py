@@ -505,8 +505,7 @@ class Robot:
         if len(arr):
             # fitted capsules are fatter than the meshes: pairs already overlapping at the
             # home configuration would make the filter infeasible from the start
-            st = self.kinematics(self.home)
-            d = st._self_distances(arr)
+            d = self._home_self_distances(arr)
             keep = (d > 0.0) | np.array(
                 [frozenset((self.capsules[i].link, self.capsules[j].link)) in enabled for i, j in arr]
             )
@@ -521,6 +520,19 @@ class Robot:
                 )
             arr = arr[keep]
         return arr
+
+    def _home_self_distances(self, pairs: IntArray) -> FloatArray:
+        """(S,) capsule-capsule surface distances of ``pairs`` at the home configuration, in
+        numpy (loading a robot compiles and loads no kernel; the compiled twin,
+        :func:`wbsafe.geometry.segment_pairs`, is held equal to it in the tests)."""
+        data = self.model.createData()
+        pin.forwardKinematics(self.model, data, self.home)
+        R = np.array([data.oMi[int(j)].rotation for j in self._cap_joint])
+        t = np.array([data.oMi[int(j)].translation for j in self._cap_joint])
+        a = np.einsum("kij,kj->ki", R, self._cap_ends_joint[:, 0]) + t
+        b = np.einsum("kij,kj->ki", R, self._cap_ends_joint[:, 1]) + t
+        i, j = pairs[:, 0], pairs[:, 1]
+        return segment_distances(a[i], b[i], a[j], b[j]) - self.capsule_radius[i] - self.capsule_radius[j]
 
     # ----------------------------------------------------------------- link points
     def with_link_points(self, links: Sequence[str], at: str = "origin") -> Robot:
@@ -658,6 +670,34 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, nq={self.nq}, capsules={len(self.capsules)})"
+
+
+def segment_distances(a1: FloatArray, b1: FloatArray, a2: FloatArray, b2: FloatArray) -> FloatArray:
+    """(S,) distances between segments ``[a1, b1]`` and ``[a2, b2]`` (each (S, 3)) [m]: the
+    clamped normal equations of :func:`wbsafe.geometry.closest_segment_segment`, vectorised."""
+    d1, d2, r = b1 - a1, b2 - a2, a1 - a2
+    a = np.einsum("ij,ij->i", d1, d1)
+    e = np.einsum("ij,ij->i", d2, d2)
+    f = np.einsum("ij,ij->i", d2, r)
+    c = np.einsum("ij,ij->i", d1, r)
+    bb = np.einsum("ij,ij->i", d1, d2)
+    tiny = 1e-24
+    denom = a * e - bb * bb
+    s = np.where(denom > 1e-12 * a * e, np.clip((bb * f - c * e) / np.where(denom > 0, denom, 1.0), 0.0, 1.0), 0.0)
+    s = np.where(a <= tiny, 0.0, s)
+    t = np.where(e > tiny, (bb * s + f) / np.where(e > tiny, e, 1.0), 0.0)
+    low, high = t < 0.0, t > 1.0
+    safe_a = np.where(a > tiny, a, 1.0)
+    s = np.where(low & (a > tiny), np.clip(-c / safe_a, 0.0, 1.0), s)
+    s = np.where(high & (a > tiny), np.clip((bb - c) / safe_a, 0.0, 1.0), s)
+    t = np.clip(t, 0.0, 1.0)
+    only2 = (a <= tiny) & (e > tiny)  # the first segment is a point
+    t = np.where(only2, np.clip(f / np.where(e > tiny, e, 1.0), 0.0, 1.0), t)
+    only1 = (e <= tiny) & (a > tiny)  # the second is a point
+    s = np.where(only1, np.clip(-c / safe_a, 0.0, 1.0), s)
+    t = np.where(e <= tiny, 0.0, t)
+    gap = (a1 + s[:, None] * d1) - (a2 + t[:, None] * d2)
+    return np.sqrt(np.einsum("ij,ij->i", gap, gap))
 
 
 @functools.lru_cache(maxsize=16)
