@@ -347,6 +347,43 @@ def capsule_obstacle_centres(
 
 
 @njit(cache=True)
+def stand_in_table(
+    a: FloatArray, b: FloatArray, use: NDArray[np.bool_], centres: FloatArray, half_segments: FloatArray,
+    is_capsule: NDArray[np.bool_],
+) -> tuple[FloatArray, IntArray, IntArray]:
+    """The obstacles as spheres in one call: the spheres (``is_capsule`` False) first, in
+    order, then :func:`capsule_obstacle_centres`' stand-ins of the capsules. Returns
+    ``(offset (n, 3) from each source's centre, owner (n,) capsule or -1, source (n,)
+    obstacle)``; ``half_segments`` (m, 3) is read for the capsules only."""
+    m = centres.shape[0]
+    n_caps = 0
+    for j in range(m):
+        n_caps += is_capsule[j]
+    ci = np.empty(n_caps, dtype=np.int64)
+    c = 0
+    for j in range(m):
+        if is_capsule[j]:
+            ci[c] = j
+            c += 1
+    off_c, own_c, which = capsule_obstacle_centres(a, b, use, centres[ci], half_segments[ci])
+    n_sph = m - n_caps
+    n = n_sph + off_c.shape[0]
+    off = np.zeros((n, 3))
+    owner = np.full(n, -1, dtype=np.int64)
+    source = np.empty(n, dtype=np.int64)
+    c = 0
+    for j in range(m):
+        if not is_capsule[j]:
+            source[c] = j
+            c += 1
+    for i in range(off_c.shape[0]):
+        off[n_sph + i] = off_c[i]
+        owner[n_sph + i] = own_c[i]
+        source[n_sph + i] = ci[which[i]]
+    return off, owner, source
+
+
+@njit(cache=True)
 def segment_pairs(
     a: FloatArray, b: FloatArray, radius: FloatArray, pairs: IntArray, reach: FloatArray, max_distance: float
 ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:

@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from wbsafe.geometry import capsule_obstacle_centres
+from wbsafe.geometry import stand_in_table
 from wbsafe.robot import KinematicState, Robot
 
 FloatArray = NDArray[np.float64]
@@ -139,13 +139,10 @@ def stand_ins(kin: KinematicState, P: FloatArray, V: FloatArray, radii: FloatArr
     the link (:meth:`SafetyFilter._capsule_stand_ins`, here from the true state). Returns
     centres, velocities, radii and owner links (-1: any)."""
     robot = kin.robot
-    si = [j for j, h in enumerate(halves) if h is None]
-    ci = [j for j, h in enumerate(halves) if h is not None]
-    off, own, which = capsule_obstacle_centres(kin.a, kin.b, ~robot.capsule_fixed, P[ci],
-                                               np.array([halves[j] for j in ci]))
-    src = np.array(ci, dtype=np.int64)[which]
-    return (np.concatenate((P[si], P[src] + off)), np.concatenate((V[si], V[src])),
-            np.concatenate((radii[si], radii[src])), np.concatenate((np.full(len(si), -1, dtype=np.int64), own)))
+    is_cap = np.array([h is not None for h in halves], dtype=bool)
+    half = np.array([np.zeros(3) if h is None else h for h in halves]).reshape(-1, 3)
+    off, owner, source = stand_in_table(kin.a, kin.b, ~robot.capsule_fixed, P, half, is_cap)
+    return P[source] + off, V[source], radii[source], owner
 
 
 def _link_geometries(robot: Robot) -> list[list[tuple[int, Any, Any]]]:

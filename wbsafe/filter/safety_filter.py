@@ -62,7 +62,7 @@ from wbsafe.filter.constraints import Constraint, EnvironmentConstraint, check_r
 from wbsafe.filter.obstacle import Obstacle
 from wbsafe.filter.policy import BLEND_STEPS, RELAX_MARGIN, InfeasibilityPolicy, PolicyAnswer
 from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus, _filter_problem, _StepArrays
-from wbsafe.geometry import capsule_endpoints, capsule_obstacle_centres
+from wbsafe.geometry import capsule_endpoints, stand_in_table
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, SolverBackend, make_solver
 from wbsafe.solvers.cutting_planes import CuttingPlaneBackend
@@ -381,17 +381,15 @@ class SafetyFilter:
         with the capsule's covariance (docs/maths.md, "Capsule obstacles"). Returns the
         spheres' means, covariances, radii, owner links (-1: any) and input obstacles."""
         caps = self.robot.capsule_tables
-        ci = np.array(capsules, dtype=np.int64)
-        si = np.array([i for i in range(len(obstacles)) if obstacles[i].half_segment is None], dtype=np.int64)
+        is_cap = np.zeros(len(obstacles), dtype=bool)
+        is_cap[capsules] = True
+        half = np.zeros((len(obstacles), 3))
+        half[capsules] = [obstacles[i].half_segment for i in capsules]
         a, b = capsule_endpoints(oMi, caps.joint, caps.ends)
-        half = np.array([obstacles[i].half_segment for i in capsules])
-        off, own, which = capsule_obstacle_centres(a, b, caps.movable, means[ci], half)
-        src = ci[which]
-        part_means = means[src].copy()
+        off, owner, source = stand_in_table(a, b, caps.movable, means, half, is_cap)
+        part_means = means[source]
         part_means[:, :3] += off
-        return (np.concatenate((means[si], part_means)), np.concatenate((covs[si], covs[src])),
-                np.concatenate((radii[si], radii[src])), np.concatenate((np.full(len(si), -1, dtype=np.int64), own)),
-                np.concatenate((si, src)))
+        return part_means, covs[source], radii[source], owner, source
 
     def _extra_rows(self, q: FloatArray, J_world: FloatArray, oMi: FloatArray
                     ) -> tuple[FloatArray, FloatArray, tuple[tuple[str, int, bool], ...]]:
