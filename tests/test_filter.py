@@ -753,14 +753,16 @@ def test_solver_choice(ur3: Robot) -> None:
 @pytest.mark.parametrize("method", METHODS)
 def test_compiled_first_try_equals_the_backend_it_stands_for(arms: dict[str, Robot], method: str) -> None:
     """The default filter runs passthrough and solve in one compiled call (``_first_solve``);
-    naming the same backend explicitly takes the Python path (``backend.solve``). Same
-    statuses, solvers and commands, on random scenes (passthrough and solved) and on
-    infeasible ones (relaxed)."""
+    giving the same backend as an instance takes the Python path (``backend.solve``; a name
+    takes the default road, see below). Same statuses, solvers and commands, on random
+    scenes (passthrough and solved) and on infeasible ones (relaxed)."""
+    from wbsafe.solvers import make_solver
+
     name = "cuts" if method in CONE_METHODS else "dual"
     seen: dict[str, int] = {}
     for robot_name in ROBOTS:
         robot = arms[robot_name]
-        fast, slow = make_filter(robot, method), make_filter(robot, method, solver=name)
+        fast, slow = make_filter(robot, method), make_filter(robot, method, solver=make_solver(name))
         rng = np.random.default_rng(11)
         cases = [random_scene(robot, rng, method) for _ in range(12)]
         scenes = [(sc.q, sc.u_nom, sc.obstacles) for sc in cases]
@@ -1233,3 +1235,20 @@ def test_the_infeasibility_policy_is_an_explicit_chain(panda: Robot) -> None:
             InfeasibilityPolicy(bad)
     with pytest.raises(ParameterError, match="policy"):
         SafetyFilter(panda, policy="slack")  # type: ignore[arg-type]
+
+
+def test_naming_the_default_backend_takes_the_default_road(panda: Robot) -> None:
+    """solver="cuts" (a cone method) and solver="dual" (a linear one) give the default's
+    answers and solver names step for step; another backend takes its own road."""
+    rng = np.random.default_rng(12)
+    for method, name in (("drcbf-tight", "cuts"), ("fixed-margin", "dual")):
+        default, named = SafetyFilter(panda, method), SafetyFilter(panda, method, solver=name)
+        for _ in range(6):
+            sc = random_scene(panda, rng, method)
+            a, b = default.solve(sc.q, sc.u_nom, sc.obstacles), named.solve(sc.q, sc.u_nom, sc.obstacles)
+            assert (a.status, a.solver) == (b.status, b.solver)
+            np.testing.assert_array_equal(a.u, b.u)
+    other = SafetyFilter(panda, "drcbf-tight", solver="clarabel")
+    sc = random_scene(panda, rng, "drcbf-tight")
+    res = other.solve(sc.q, sc.u_nom, sc.obstacles)
+    assert res.solver in ("passthrough", "clarabel") or res.status != FilterStatus.SOLVED
