@@ -109,8 +109,8 @@ class SafetyFilter:
         weights: cost weight: None (identity), (nv,) diagonal weights, or ``"inertia"``
             (the joint-space inertia matrix at ``q``).
         solver: backend name or instance; None picks ``cuts`` for cone methods and
-            ``dual`` for linear ones (naming these takes the same road: the compiled first
-            try). ``FilterResult.solver`` reports which ran.
+            ``dual`` for linear ones (naming a method's default takes the same road: the
+            compiled first try). ``FilterResult.solver`` reports which ran.
         self_collision: add self-collision rows (default True).
         self_alpha: CBF gain of self-collision rows [1/s] (default: ``alpha``).
         self_margin: distance kept between capsules [m] (default 0.01).
@@ -247,8 +247,8 @@ class SafetyFilter:
                                      "use 'cuts' or 'clarabel'")
         elif solver is not None and not isinstance(solver, SolverBackend):
             raise ParameterError(f"solver must be a name, a SolverBackend or None; got {type(solver).__name__}")
-        if solver == "cuts" or (solver == "dual" and not self.barrier.has_cones):
-            # the default backends by name: the same road as the default, the fused first try
+        if solver == ("cuts" if self.barrier.has_cones else "dual"):
+            # the method's default backend by name: the same road as the default, the fused first try
             self._solver_override = None
         #: the default cone backend; :func:`_first_solve` runs its algorithm with its settings
         self._cuts = CuttingPlaneBackend()
