@@ -18,11 +18,16 @@ def test_readme_opens_with_install_run_and_test_commands():
     assert "python -m pytest -q" in (README.parent / ".ci" / "run").read_text()
 
 
-def test_quickstart_runs_and_moves_the_arm_away():
-    code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[0]
+def run_block(i: int, name: str) -> dict:
+    """Run the README's ``i``-th Python block; its namespace."""
+    code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[i]
     ns: dict = {}
-    exec(compile(code, "README quickstart", "exec"), ns)
-    result = ns["result"]
+    exec(compile(code, name, "exec"), ns)
+    return ns
+
+
+def test_quickstart_runs_and_moves_the_arm_away():
+    result = run_block(0, "README quickstart")["result"]
     assert str(result.status) == "solved"
     assert np.all(np.isfinite(result.u))
     assert np.linalg.norm(result.u) > 0.1  # the zero nominal command was overridden to dodge
@@ -30,10 +35,7 @@ def test_quickstart_runs_and_moves_the_arm_away():
 
 
 def test_the_cell_example_runs_and_its_rows_hold():
-    code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[1]
-    ns: dict = {}
-    exec(compile(code, "README cell example", "exec"), ns)
-    result = ns["result"]
+    result = run_block(1, "README cell example")["result"]
     assert str(result.status) == "solved"
     margins = result.constraint_margins
     assert set(margins) == {"environment", "EndEffectorSpeed"} and len(margins["environment"]) > 0

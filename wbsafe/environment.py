@@ -42,7 +42,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from wbsafe.exceptions import ParameterError, ShapeError
-from wbsafe.geometry import capsule_endpoints, closest_segment_segment
+from wbsafe.geometry import capsule_endpoints, closest_segment_segment, write_unit
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -174,10 +174,7 @@ def _capsule_contacts(a: FloatArray, b: FloatArray, radius: FloatArray, use: NDA
             continue
         kk[cnt] = k
         p[cnt, 0], p[cnt, 1], p[cnt, 2] = px, py, pz
-        if cd > 1e-12:
-            n[cnt, 0], n[cnt, 1], n[cnt, 2] = vx / cd, vy / cd, vz / cd
-        else:
-            n[cnt, 0], n[cnt, 1], n[cnt, 2] = 0.0, 0.0, 1.0
+        write_unit(n, cnt, vx, vy, vz, cd)
         d[cnt] = dd
         cnt += 1
     return kk[:cnt], p[:cnt], n[:cnt], d[:cnt]

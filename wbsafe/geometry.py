@@ -151,6 +151,16 @@ def capsule_endpoints(oMi: FloatArray, joint: IntArray, ends: FloatArray) -> tup
 
 
 @njit(cache=True)
+def write_unit(out: FloatArray, row: int, vx: float, vy: float, vz: float, norm: float) -> None:
+    """``out[row] = v / norm``, the contact normal; ``(0, 0, 1)`` when the points coincide
+    (``norm <= 1e-12``: any unit vector is a valid subgradient there)."""
+    if norm > 1e-12:
+        out[row, 0], out[row, 1], out[row, 2] = vx / norm, vy / norm, vz / norm
+    else:
+        out[row, 0], out[row, 1], out[row, 2] = 0.0, 0.0, 1.0
+
+
+@njit(cache=True)
 def sphere_pairs(
     a: FloatArray,
     b: FloatArray,
@@ -207,10 +217,7 @@ def sphere_pairs(
                 jj[cnt] = j
                 dist[cnt] = dd
                 p[cnt, 0], p[cnt, 1], p[cnt, 2] = px, py, pz
-                if cd > 1e-12:
-                    n[cnt, 0], n[cnt, 1], n[cnt, 2] = dx / cd, dy / cd, dz / cd
-                else:
-                    n[cnt, 0], n[cnt, 1], n[cnt, 2] = 0.0, 0.0, 1.0
+                write_unit(n, cnt, dx, dy, dz, cd)
                 d_s[cnt] = ds
                 cnt += 1
     return kk[:cnt], jj[:cnt], dist[:cnt], p[:cnt], n[:cnt], d_s[:cnt]
@@ -425,10 +432,7 @@ def segment_pairs(
         p1[cnt, 0], p1[cnt, 1], p1[cnt, 2] = q1x, q1y, q1z
         p2[cnt, 0], p2[cnt, 1], p2[cnt, 2] = q2x, q2y, q2z
         dist[cnt] = dd
-        if cd > 1e-12:
-            n[cnt, 0], n[cnt, 1], n[cnt, 2] = vx / cd, vy / cd, vz / cd
-        else:
-            n[cnt, 0], n[cnt, 1], n[cnt, 2] = 0.0, 0.0, 1.0
+        write_unit(n, cnt, vx, vy, vz, cd)
         cnt += 1
     return rows[:cnt], p1[:cnt], p2[:cnt], dist[:cnt], n[:cnt]
 

@@ -595,14 +595,22 @@ def _parse_task(file: Path | str, data: Any) -> tuple[Target, ...]:
     return tuple(_parse_target(file, f"task.targets[{i}]", t) for i, t in enumerate(items))
 
 
-def _parse_obstacles(file: Path | str, data: Any) -> tuple[ObstacleSpec, ...]:
+def _tables(file: Path | str, name: str, data: Any) -> list[tuple[str, dict[str, Any]]]:
+    """A ``[[name]]`` list as ``(key, table)`` pairs (``key`` = ``name[i]``), or the error."""
     if not isinstance(data, list):
-        raise _err(file, "obstacles", f"expected a list of tables ([[obstacles]]), got {data!r}")
+        raise _err(file, name, f"expected a list of tables ([[{name}]]), got {data!r}")
     out = []
-    for i, ob in enumerate(data):
-        key = f"obstacles[{i}]"
-        if not isinstance(ob, dict):
-            raise _err(file, key, f"expected a table, got {ob!r}")
+    for i, entry in enumerate(data):
+        key = f"{name}[{i}]"
+        if not isinstance(entry, dict):
+            raise _err(file, key, f"expected a table, got {entry!r}")
+        out.append((key, entry))
+    return out
+
+
+def _parse_obstacles(file: Path | str, data: Any) -> tuple[ObstacleSpec, ...]:
+    out = []
+    for key, ob in _tables(file, "obstacles", data):
         if "radius" not in ob:
             raise _err(file, f"{key}.radius", "missing (required)")
         if "motion" not in ob:
@@ -628,13 +636,8 @@ def _parse_environment(file: Path | str, data: Any, base: Path | None) -> tuple[
     from wbsafe.environment import shapes_from_dict
     from wbsafe.exceptions import ParameterError, ShapeError
 
-    if not isinstance(data, list):
-        raise _err(file, "environment", f"expected a list of tables ([[environment]]), got {data!r}")
     out = []
-    for i, entry in enumerate(data):
-        key = f"environment[{i}]"
-        if not isinstance(entry, dict):
-            raise _err(file, key, f"expected a table, got {entry!r}")
+    for key, entry in _tables(file, "environment", data):
         try:
             out.extend(shapes_from_dict(entry, key, base))
         except (ParameterError, ShapeError) as e:
