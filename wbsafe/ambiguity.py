@@ -239,7 +239,10 @@ def surrogate_kernel(covs: NDArray[np.float64], kappa: float, joint: bool) -> ND
     out = np.empty((6, M))
     for o in range(M):
         if joint:
-            r = kappa * np.sqrt(max(np.trace(covs[o]), 0.0))  # eq. 10
+            tr = 0.0
+            for i in range(6):
+                tr += covs[o, i, i]
+            r = kappa * np.sqrt(max(tr, 0.0))  # eq. 10
             lam = np.linalg.eigvalsh(covs[o])
             lo = max(np.sqrt(max(lam[0], 0.0)) - r, 0.0) ** 2  # eq. 13
             hi = (np.sqrt(max(lam[-1], 0.0)) + r) ** 2  # eq. 14
@@ -270,7 +273,10 @@ def surrogate_arrays(covs: NDArray[np.float64], kappa: float, mode: AmbiguityMod
     Returns:
         Dict with keys ``r_xi, r_v, lam_xi, lam_v, lam_xi_lo, lam_v_lo``, each (M,).
     """
-    out = surrogate_kernel(np.ascontiguousarray(covs, dtype=np.float64), float(kappa), mode == "joint")
+    arr = np.ascontiguousarray(covs, dtype=np.float64)
+    if not arr.flags.writeable:  # one compiled specialisation: the kernels pass writable stacks
+        arr = arr.copy()
+    out = surrogate_kernel(arr, float(kappa), mode == "joint")
     keys = ("r_xi", "r_v", "lam_xi", "lam_v", "lam_xi_lo", "lam_v_lo")
     return {k: out[i] for i, k in enumerate(keys)}
 

@@ -405,6 +405,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if not cells or set(cells) - set(CELLS):
         print(f"wbsafe bench: --cells takes some of {list(CELLS)}; got {args.cells!r}", file=sys.stderr)
         return 2
+    from wbsafe.jit import precompile
+
+    precompile(robots[0], methods, progress=lambda line: print(f"[bench] {line}", flush=True))
     report = run_bench(robots, counts, methods, args.steps, mink=not args.no_mink,
                        interleave=args.mink_timing == "interleaved", cells=cells, scenes=scenes)
     if args.memory:

@@ -41,6 +41,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from wbsafe._loops import copy_1d, copy_rows
 from wbsafe.exceptions import ParameterError, ShapeError
 from wbsafe.geometry import capsule_endpoints, closest_segment_segment, write_unit
 
@@ -290,10 +291,10 @@ def primitive_contacts(
     for s_ in range(C):
         ck, cp, cn, cd = _capsule_contacts(a, b, radius, use, sc_a[s_], sc_b[s_], sc_r[s_], max_distance)
         m = ck.shape[0]
-        kk[cnt:cnt + m] = ck
-        p[cnt:cnt + m] = cp
-        n[cnt:cnt + m] = cn
-        d[cnt:cnt + m] = cd
+        copy_1d(kk, cnt, ck)
+        copy_rows(p, cnt, cp)
+        copy_rows(n, cnt, cn)
+        copy_1d(d, cnt, cd)
         cnt += m
     for s_ in range(B):
         bound = np.sqrt(box_h[s_, 0] ** 2 + box_h[s_, 1] ** 2 + box_h[s_, 2] ** 2)

@@ -384,7 +384,8 @@ def stand_in_table(
             source[c] = j
             c += 1
     for i in range(off_c.shape[0]):
-        off[n_sph + i] = off_c[i]
+        for k in range(3):
+            off[n_sph + i, k] = off_c[i, k]
         owner[n_sph + i] = own_c[i]
         source[n_sph + i] = ci[which[i]]
     return off, owner, source

@@ -175,7 +175,9 @@ def _factor6(S: FloatArray, L: FloatArray) -> None:
     scale = 0.0
     for i in range(6):
         scale = max(scale, abs(S[i, i]))
-    L[:, :] = 0.0
+    for i in range(6):
+        for k in range(6):
+            L[i, k] = 0.0
     if scale == 0.0:
         return
     ok = True

@@ -93,6 +93,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         logger = RerunLogger(args.rrd, spawn=args.spawn)
 
+    from wbsafe.jit import precompile
+
+    precompile(scenario.load_robot(), [args.method or scenario.filter.method],
+               progress=None if args.quiet else lambda line: print(line, file=sys.stderr, flush=True))
     print(
         f"running {scenario.name} ({scenario.source or 'overrides'}): robot {scenario.robot}, "
         f"{len(scenario.obstacles)} obstacles, {scenario.control_rate:g} Hz, limit {scenario.time_limit:g} s",

@@ -73,6 +73,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         + (f", unset {list(spec.unset)}" if spec.unset else ""),
         flush=True,
     )
+    from wbsafe.jit import precompile
+
+    # once here, not in every worker at the same time
+    precompile(load_scenario(spec.scenario, dict(spec.overrides), unset=spec.unset).load_robot(), spec.methods,
+               progress=lambda line: print(f"[sweep] {line}", flush=True))
     t0 = time.perf_counter()
     rows = run_sweep(spec, args.out, executor=args.executor, workers=args.workers, ray_address=args.ray_address)
     wall = time.perf_counter() - t0

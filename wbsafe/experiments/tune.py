@@ -249,9 +249,15 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
         raise ParameterError("--methods: give at least one method")
+    from wbsafe.jit import precompile
+    from wbsafe.scenario import load_scenario
+
+    overrides = dict(parse_override(o) for o in args.set)
+    precompile(load_scenario(args.scenario, overrides or None).load_robot(), [m.split(":")[0] for m in methods],
+               progress=lambda line: print(f"[tune] {line}", flush=True))
     _choices, _table = tune(args.scenario, methods, args.sigma, args.out, train_trials=args.train_trials,
                             test_trials=args.test_trials, max_collision=args.max_collision, workers=args.workers,
-                            overrides=dict(parse_override(o) for o in args.set))
+                            overrides=overrides)
     print((Path(args.out) / "tune.md").read_text())
     return 0
 

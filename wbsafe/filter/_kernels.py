@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from wbsafe._loops import copy_1d, copy_rows
 from wbsafe.geometry import ObstaclePairs, SelfPairs, pairs_from_fields, step_pair_arrays
 from wbsafe.solvers.base import max_violation_arrays
 from wbsafe.solvers.cutting_planes import SQP_CONVERGED, sqp_socp
@@ -36,13 +37,13 @@ def _relaxed_linear_qp(
     ns = G_rows.shape[0]
     n = nv + ns
     P = np.zeros((n, n))
-    P[:nv, :nv] = P_u
+    copy_rows(P, 0, P_u)
     q = np.empty(n)
-    q[:nv] = q_u
+    copy_1d(q, 0, q_u)
     lb = np.empty(n)
     ub = np.empty(n)
-    lb[:nv] = lb_u
-    ub[:nv] = ub_u
+    copy_1d(lb, 0, lb_u)
+    copy_1d(ub, 0, ub_u)
     big = 0.0
     for i in range(ns):
         big = max(big, abs(h_rows[i]))
@@ -207,17 +208,17 @@ def _pairs_rows_bounds(
     nv = J.shape[2]
     o_d, o_n, o_r, o_sd, o_p1, o_p2, o_sn, o_g, total = _diag_offsets(P, S, nv)
     int_diag = np.empty(P + 2 * S, dtype=np.int64)
-    int_diag[:P] = kk
-    int_diag[P:] = pairs.ravel()
+    copy_1d(int_diag, 0, kk)
+    copy_1d(int_diag, P, pairs.ravel())
     f = np.empty(total)
-    f[o_d:o_n] = dist
-    f[o_n:o_r] = n.ravel()
-    f[o_r:o_sd] = r_link
-    f[o_sd:o_p1] = s_dist
-    f[o_p1:o_p2] = p1.ravel()
-    f[o_p2:o_sn] = p2.ravel()
-    f[o_sn:o_g] = s_n.ravel()
-    f[o_g:total] = grad.ravel()
+    copy_1d(f, o_d, dist)
+    copy_1d(f, o_n, n.ravel())
+    copy_1d(f, o_r, r_link)
+    copy_1d(f, o_sd, s_dist)
+    copy_1d(f, o_p1, p1.ravel())
+    copy_1d(f, o_p2, p2.ravel())
+    copy_1d(f, o_sn, s_n.ravel())
+    copy_1d(f, o_g, grad.ravel())
     self_G = -grad
     self_h = self_alpha * (s_dist - self_margin)
     lb, ub = _box_bounds(vmax, lim_iq, lim_iv, lim_lo, lim_hi, q, limit_alpha)

@@ -34,6 +34,7 @@ import time
 import numpy as np
 from numba import njit
 
+from wbsafe._loops import copy_1d, copy_rows
 from wbsafe.solvers.base import ConicProblem, FloatArray, Solution, SolverBackend, cone_values
 from wbsafe.solvers.daqp_ import solve_qp_daqp
 from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, STATUS_NAMES, cholesky_lower, solve_qp_dual
@@ -54,7 +55,7 @@ def _linearise(
     ``H = P + sum_i lam_i A_i^T (I - w_i w_i^T) A_i / ||y_i||`` and ``f_qp = q - (H - P) x``.
     """
     k, m, n = A.shape
-    H[:, :] = P
+    copy_rows(H, 0, P)
     y = np.empty(m)
     w = np.empty(m)
     Aw = np.empty(n)
@@ -201,9 +202,12 @@ def _prune_slack_cones(
     t = 0
     for i in range(k):
         if keep[i]:
-            A2[t] = A[i]
-            b2[t] = b[i]
-            c2[t] = c[i]
+            for r in range(m):
+                b2[t, r] = b[i, r]
+                for j in range(n):
+                    A2[t, r, j] = A[i, r, j]
+            for j in range(n):
+                c2[t, j] = c[i, j]
             d2[t] = d[i] - tol
             t += 1
     return A2, b2, c2, d2
@@ -231,9 +235,9 @@ def sqp_socp(
     H = np.empty((n, n))
     f_qp = np.empty(n)
     G_qp = np.empty((r0 + k, n))
-    G_qp[:r0] = G
+    copy_rows(G_qp, 0, G)
     h_qp = np.empty(r0 + k)
-    h_qp[:r0] = h
+    copy_1d(h_qp, 0, h)
     x = _spd_solve(P, -q)
     for j in range(n):
         x[j] = min(max(x[j], lb[j]), ub[j])

@@ -1,0 +1,60 @@
+"""Compiling ahead of a run (wbsafe.jit): the child's signatures cover every step path,
+the stamps, and the two-process road."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+import wbsafe
+from wbsafe import jit
+from wbsafe.barriers import BARRIERS
+from wbsafe.filter import InfeasibilityPolicy
+
+
+def test_child_signatures_cover_every_path(panda: wbsafe.Robot) -> None:
+    """Every signature the filter calls the solver kernels with is one the child compiles,
+    over every method, the slack problem, a static cell and a capsule obstacle; otherwise a
+    cold start would compile it again in the parent."""
+    cell = [wbsafe.HalfSpace([0, 0, 1], 0.0), wbsafe.Box([0.5, 0.0, 0.2], [0.1, 0.1, 0.1])]
+    for method in sorted(BARRIERS):
+        wbsafe.SafetyFilter(panda, method=method).warmup()
+    wbsafe.SafetyFilter(panda, environment=cell).warmup()
+    wbsafe.SafetyFilter(panda, policy=InfeasibilityPolicy(("slack", "brake"))).warmup()
+    sigs = jit.solver_signatures()
+    assert set(sigs) == {"wbsafe.filter._kernels:_first_solve", "wbsafe.filter._kernels:_relaxed_linear_qp"}
+    for qualified, listed in sigs.items():
+        used = jit._dispatcher(qualified).signatures
+        assert used, qualified  # the warm-ups above ran it
+        assert set(used) <= set(listed), (qualified, used)
+
+
+def test_stamps_skip_a_second_precompile(panda: wbsafe.Robot, monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    monkeypatch.setenv("WBSAFE_CACHE_DIR", str(tmp_path))
+    assert not jit.kernels_cached(["drcbf-tight", "fixed-margin"])
+    lines: list[str] = []
+    assert jit.precompile(panda, ["drcbf-tight"], workers=1, progress=lines.append) is True
+    assert lines[0].startswith("compiling the filter's kernels") and lines[-1].startswith("compiled in")
+    assert jit.kernels_cached(["drcbf-tight"]) and not jit.kernels_cached(["drcbf-tight", "fixed-margin"])
+    stamps = sorted(p.name.split("-", 1)[1] for p in (tmp_path / "kernels").iterdir())
+    assert stamps == ["drcbf-tight.done", "solvers.done"]
+    t = time.perf_counter()
+    assert jit.precompile(panda, ["drcbf-tight"], workers=1) is False
+    assert time.perf_counter() - t < 0.5  # a stat of the sources, no filter built
+    assert jit.precompile(panda, ["none"]) is False  # the unfiltered run needs no kernels
+    # another numba cache folder is another cache: the stamps no longer apply
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert not jit.kernels_cached(["drcbf-tight"])
+
+
+def test_two_processes(panda: wbsafe.Robot, monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    """The child process road: it loads (here: from the warm numba cache) the solver kernels
+    while this process assembles the rows; the filter then steps as before."""
+    monkeypatch.setenv("WBSAFE_CACHE_DIR", str(tmp_path))
+    assert jit.precompile(panda, ["fixed-margin"], workers=2) is True
+    assert jit.kernels_cached(["fixed-margin"])
+    sf = wbsafe.SafetyFilter(panda, method="fixed-margin")
+    res = sf.solve(panda.home, np.zeros(panda.nv), [])
+    assert res.solver == "passthrough" and np.all(res.u == 0.0)

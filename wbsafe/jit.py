@@ -1,0 +1,183 @@
+"""Compiling the filter's kernels before a run, split across two processes.
+
+The kernels are numba functions cached on disk (``cache=True``: ``$NUMBA_CACHE_DIR``, else
+``__pycache__`` beside the sources). A process that finds them cached loads them in a
+fraction of a second; the first process on a machine compiles them, which takes about
+30 s of one core. :func:`precompile` halves that on a machine with two cores or more: a
+child process compiles the solver kernels (the SQP of the cone methods, the dual QP of the
+linear ones, the slack QP) from their signatures (:func:`solver_signatures`), while this
+process compiles the geometry and barrier kernels by assembling one problem per method.
+This process then waits for the child, and :meth:`SafetyFilter.warmup` loads what the child
+cached and compiles what is left (every path of a step).
+
+A stamp per method in the wbsafe cache folder (``wbsafe.fit_cache.cache_dir()/kernels``)
+records a finished compilation, keyed by the numba and Python versions, the host CPU, the numba cache
+folder and the size and modification time of every source file of the package: the same
+things numba's own cache is keyed by, so the stamp says "cached" only when numba would
+load the kernels. With every stamp present, :func:`precompile` returns at once.
+
+The wbsafe commands that step filters (``run``, ``sweep``, ``tune``, ``bench``) call it
+first; a program of your own may call it, or simply call ``SafetyFilter.warmup()``.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from wbsafe.robot import Robot
+
+__all__ = ["compile_solver_kernels", "kernels_cached", "precompile", "solver_signatures"]
+
+
+@functools.cache
+def solver_signatures() -> dict[str, list[tuple[Any, ...]]]:
+    """``"module:function"`` -> the argument types the child process of :func:`precompile`
+    compiles it for: every signature the filter calls it with (a test checks that the
+    filter's warm-up adds none)."""
+    from numba import types
+
+    f1 = types.Array(types.float64, 1, "C")
+    f2 = types.Array(types.float64, 2, "C")
+    f3 = types.Array(types.float64, 3, "C")
+    b, f, i = types.boolean, types.float64, types.int64
+    return {
+        "wbsafe.filter._kernels:_first_solve": [(f1, b, f2, f1, f1, f1, f2, f1, f3, f2, f2, f1, b, f, f, i, f)],
+        "wbsafe.filter._kernels:_relaxed_linear_qp": [(f2, f1, f1, f1, f2, f1, f2, f1, f)],
+    }
+
+
+def _dispatcher(qualified: str) -> Any:
+    import importlib
+
+    module, name = qualified.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def compile_solver_kernels(names: Sequence[str] | None = None) -> None:
+    """Compile (or load from numba's cache) the kernels ``names`` (default: every kernel of
+    :func:`solver_signatures`) for their signatures, without running them."""
+    sigs = solver_signatures()
+    for qualified in sigs if names is None else names:
+        disp = _dispatcher(qualified)
+        for sig in sigs[qualified]:
+            disp.compile(sig)
+
+
+#: the kernels the child process compiles: the first solve and all it calls (the SQP and
+#: the dual QP); this process takes the slack QP after its own share (module docstring)
+_CHILD_KERNELS = ("wbsafe.filter._kernels:_first_solve",)
+_PARENT_KERNELS = ("wbsafe.filter._kernels:_relaxed_linear_qp",)
+
+
+def _stamp_key() -> str:
+    """What numba's cache validity depends on, hashed (module docstring)."""
+    import llvmlite.binding as llvm
+    import numba
+
+    h = hashlib.sha256()
+    h.update(f"{numba.__version__} {sys.version} {platform.machine()} {llvm.get_host_cpu_name()}".encode())
+    h.update(os.environ.get("NUMBA_CACHE_DIR", "").encode())
+    root = Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        st = path.stat()
+        h.update(f"{path.relative_to(root)} {st.st_size} {st.st_mtime_ns}".encode())
+    return h.hexdigest()[:24]
+
+
+def _stamp_path(method: str) -> Path:
+    from wbsafe.fit_cache import cache_dir
+
+    return cache_dir() / "kernels" / f"{_stamp_key()}-{method}.done"
+
+
+def kernels_cached(methods: Sequence[str] = ("drcbf-tight",)) -> bool:
+    """Whether a finished :func:`precompile` is recorded for every one of ``methods``, for
+    these sources, this numba and this machine."""
+    return all(_stamp_path(m).exists() for m in methods)
+
+
+def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-tight",), *,
+               workers: int | None = None, force: bool = False,
+               progress: Callable[[str], None] | None = None) -> bool:
+    """Compile every kernel a filter on ``robot`` with any of ``methods`` runs, unless a stamp
+    says they are cached (module docstring).
+
+    Args:
+        robot: a :class:`~wbsafe.Robot` or a name for :meth:`Robot.load`; the kernels' types
+            do not depend on the robot, so any robot compiles them for all.
+        methods: the barrier methods to compile (each has its own row kernel).
+        workers: processes to use, this one included (default: 2 when the machine has two
+            cores or more, else 1).
+        force: compile (or load) even when the stamp is present.
+        progress: called with one line of text when compilation starts and ends (for
+            example ``print``); silent by default.
+
+    Returns:
+        True when it compiled (or loaded) kernels, False when every method's stamp was present
+        (``"none"``, the unfiltered run, needs none).
+    """
+    from wbsafe.scenario import UNFILTERED
+
+    todo = [m for m in dict.fromkeys(methods) if m != UNFILTERED]
+    if not force:
+        todo = [m for m in todo if not _stamp_path(m).exists()]
+    if not todo:
+        return False
+    import numpy as np
+
+    from wbsafe.filter import Obstacle, SafetyFilter
+    from wbsafe.robot import Robot
+
+    n_proc = workers if workers is not None else (2 if (os.cpu_count() or 1) >= 2 else 1)
+    solvers_done = _stamp_path("solvers").exists() and not force
+    t0 = time.perf_counter()
+    if progress is not None:
+        progress(f"compiling the filter's kernels (once per machine; {n_proc} process{'es' if n_proc > 1 else ''})")
+    child = None
+    if n_proc > 1 and not solvers_done:
+        code = f"from wbsafe.jit import compile_solver_kernels as c; c({list(_CHILD_KERNELS)!r})"
+        try:
+            child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL)
+        except OSError:
+            child = None  # no room to spawn: all of it here
+    try:
+        if child is None:
+            compile_solver_kernels(_CHILD_KERNELS)
+        rob = robot if isinstance(robot, Robot) else Robot.load(robot)
+        filters = [SafetyFilter(rob, method=m) for m in todo]
+        q = np.array(rob.home, dtype=float)
+        hand = rob.frame_placement(q).translation
+        cov = np.diag([1e-4] * 3 + [1e-3] * 3)
+        near = Obstacle(np.r_[hand + np.array([0.2, 0.0, 0.0]), -0.3, 0.0, 0.0], cov, 0.05)
+        arm = Obstacle(np.r_[hand + np.array([0.0, 0.2, 0.0]), 0.0, 0.3, 0.0], cov, 0.04,
+                       half_segment=np.array([0.0, 0.0, 0.1]))  # a capsule obstacle's stand-ins
+        for sf in filters:  # the geometry and each method's rows, while the child compiles the solvers
+            sf.build(q, np.zeros(rob.nv), [near, arm])
+        compile_solver_kernels(_PARENT_KERNELS)
+        if child is not None and child.wait() != 0:
+            compile_solver_kernels(_CHILD_KERNELS)  # the child failed: compile here
+        for sf in filters:
+            sf.warmup()
+    finally:
+        if child is not None and child.poll() is None:
+            child.kill()
+            child.wait()
+    try:
+        for m in [*todo, "solvers"]:
+            _stamp_path(m).parent.mkdir(parents=True, exist_ok=True)
+            _stamp_path(m).touch()
+    except OSError:
+        pass  # an unwritable cache folder: the kernels are compiled, only the stamps are lost
+    if progress is not None:
+        progress(f"compiled in {time.perf_counter() - t0:.1f} s")
+    return True
