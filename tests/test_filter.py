@@ -39,9 +39,10 @@ from dro_sampling import empirical_cvar, psd_sqrt, set_members, unit
 from scipy.stats import chi2, norm
 
 from wbsafe.barriers import PairGeometry, make_barrier
+from wbsafe.environment import HalfSpace
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import CovarianceError, NonFiniteError, ParameterError, ShapeError, WbsafeError
-from wbsafe.filter import FilterProblem, FilterResult, FilterStatus, Obstacle, SafetyFilter
+from wbsafe.filter import FilterProblem, FilterResult, FilterStatus, InfeasibilityPolicy, Obstacle, SafetyFilter
 from wbsafe.robot import Robot
 from wbsafe.solvers import make_solver
 from wbsafe.solvers.clarabel_ import ClarabelBackend
@@ -800,9 +801,8 @@ def test_per_step_objects_have_every_field(ur3: Robot, method: str) -> None:
 
 @pytest.mark.parametrize("method", METHODS)
 def test_result_problem_built_on_access_equals_build(ur3: Robot, method: str) -> None:
-    """A step settled by its first try builds ``res.problem`` only when asked; it must equal
-    ``build()`` of the same inputs in every array, and a relaxed step's problem (built
-    eagerly, the policy needs it) too."""
+    """A step settled by its first try or by the compiled relaxed step builds ``res.problem``
+    only when asked; it must equal ``build()`` of the same inputs in every array."""
     import dataclasses
 
     q = ur3.home
@@ -836,7 +836,8 @@ def test_result_problem_built_on_access_equals_build(ur3: Robot, method: str) ->
                 assert sol.found
                 np.testing.assert_allclose(res.u, sol.x, rtol=0, atol=1e-5)
     assert (True, "solved") in seen and (False, "solved") not in seen  # a settled step defers the build
-    assert any(not lazy and status != "solved" for lazy, status in seen), seen
+    # so does a relaxed one answered by the compiled relaxed step (a linear method's rows are soft as they are)
+    assert (True, "relaxed") in seen and (False, "relaxed") not in seen, seen
 
 
 @pytest.mark.parametrize("options", [{"weights": "inertia"}, {"solver": "clarabel"}, {"weights": np.arange(1.0, 7.0)}])
@@ -1252,3 +1253,38 @@ def test_naming_the_default_backend_takes_the_default_road(panda: Robot) -> None
     sc = random_scene(panda, rng, "drcbf-tight")
     res = other.solve(sc.q, sc.u_nom, sc.obstacles)
     assert res.solver in ("passthrough", "clarabel") or res.status != FilterStatus.SOLVED
+
+
+class _PythonRoadPolicy(InfeasibilityPolicy):
+    """The policy class itself walks its chain in Python (a subclass takes that road)."""
+
+
+@pytest.mark.parametrize("method", ["drcbf-tight", "drcbf-dir", "dr-radius"])
+def test_compiled_relaxed_step_equals_the_policy(ur3: Robot, method: str) -> None:
+    """The compiled blend and slack steps of an infeasible step (:func:`_relaxed_step`) give
+    the policy's Python answer: same status, solver and share, the command and slacks
+    within the solvers' tolerance (the compiled blend starts each SQP at the last feasible
+    command, the Python one at the unconstrained minimum). The benchmark's sweep (tracked
+    spheres around a moving arm, open loop) and its crowded scene (wide beliefs hugging the
+    arm) give blended, slack and solved steps; a table (hard rows) covers the solids' rows
+    kept hard."""
+    from wbsafe.bench import crowded_scene, record_scene
+
+    scenes = [record_scene(ur3, 7, 400), crowded_scene(ur3, 7, 20)]
+    table = [HalfSpace([0.0, 0.0, 1.0], -0.05)]
+    seen: dict[str, int] = {}
+    worst = 0.0
+    for kw in ({}, {"environment": table}):
+        fast = SafetyFilter(ur3, method, **kw)
+        slow = SafetyFilter(ur3, method, policy=_PythonRoadPolicy(), **kw)
+        for sc in scenes:
+            for i, obs in enumerate(sc.obstacles):
+                u_nom = sc.qdot_ref[i] + 0.4 * np.sin(0.3 * i + np.arange(ur3.nv))
+                a, b = fast.solve(sc.q_ref[i], u_nom, obs), slow.solve(sc.q_ref[i], u_nom, obs)
+                assert (a.status, a.solver) == (b.status, b.solver), i
+                np.testing.assert_allclose(a.u, b.u, atol=1e-6)
+                np.testing.assert_allclose(a.slack, b.slack, atol=1e-6)
+                assert a.blend == b.blend or (math.isnan(a.blend) and math.isnan(b.blend))
+                worst = max(worst, float(np.abs(a.u - b.u).max()))
+                seen[a.solver] = seen.get(a.solver, 0) + 1
+    assert seen.get("dual", 0) > 0 and (method == "dr-radius" or seen.get("cuts+blend", 0) > 0), seen

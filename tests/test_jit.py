@@ -23,8 +23,13 @@ def test_child_signatures_cover_every_path(panda: wbsafe.Robot) -> None:
         wbsafe.SafetyFilter(panda, method=method).warmup()
     wbsafe.SafetyFilter(panda, environment=cell).warmup()
     wbsafe.SafetyFilter(panda, policy=InfeasibilityPolicy(("slack", "brake"))).warmup()
+
+    class PythonRoad(InfeasibilityPolicy):
+        """A subclass walks the chain in Python: the slack QP called from Python."""
+
+    wbsafe.SafetyFilter(panda, policy=PythonRoad()).warmup()
     sigs = jit.solver_signatures()
-    assert set(sigs) == {"wbsafe.filter._kernels:_first_solve", "wbsafe.filter._kernels:_relaxed_linear_qp"}
+    assert set(sigs) == {f"wbsafe.filter._kernels:{k}" for k in ("_first_solve", "_relaxed_linear_qp", "_relaxed_step")}
     for qualified, listed in sigs.items():
         used = jit._dispatcher(qualified).signatures
         assert used, qualified  # the warm-ups above ran it

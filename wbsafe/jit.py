@@ -51,8 +51,10 @@ def solver_signatures() -> dict[str, list[tuple[Any, ...]]]:
     f3 = types.Array(types.float64, 3, "C")
     b, f, i = types.boolean, types.float64, types.int64
     return {
-        "wbsafe.filter._kernels:_first_solve": [(f1, b, f2, f1, f1, f1, f2, f1, f3, f2, f2, f1, b, f, f, i, f)],
+        "wbsafe.filter._kernels:_first_solve": [(f1, b, f2, f1, f1, f1, f2, f1, f3, f2, f2, f1, b, f, f, i, f, f1)],
         "wbsafe.filter._kernels:_relaxed_linear_qp": [(f2, f1, f1, f1, f2, f1, f2, f1, f)],
+        "wbsafe.filter._kernels:_relaxed_step": [(f2, f1, f1, f1, f2, f1, types.Array(types.boolean, 1, "C"), f3, f2,
+                                                  f2, f1, f2, f1, b, b, i, f, f, f, i, f)],
     }
 
 
@@ -76,7 +78,7 @@ def compile_solver_kernels(names: Sequence[str] | None = None) -> None:
 #: the kernels the child process compiles: the first solve and all it calls (the SQP and
 #: the dual QP); this process takes the slack QP after its own share (module docstring)
 _CHILD_KERNELS = ("wbsafe.filter._kernels:_first_solve",)
-_PARENT_KERNELS = ("wbsafe.filter._kernels:_relaxed_linear_qp",)
+_PARENT_KERNELS = ("wbsafe.filter._kernels:_relaxed_linear_qp", "wbsafe.filter._kernels:_relaxed_step")
 
 
 def _stamp_key() -> str:

@@ -15,26 +15,22 @@ from numpy.typing import NDArray
 from wbsafe._loops import copy_1d, copy_rows
 from wbsafe.geometry import ObstaclePairs, SelfPairs, pairs_from_fields, step_pair_arrays
 from wbsafe.solvers.base import max_violation_arrays
-from wbsafe.solvers.cutting_planes import SQP_CONVERGED, sqp_socp
+from wbsafe.solvers.cutting_planes import SQP_CONVERGED, _spd_solve, sqp_socp
 from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, solve_qp_dual
 
 FloatArray = NDArray[np.float64]
 
 
 @njit(cache=True)
-def _relaxed_linear_qp(
+def _slack_subproblem(
     P_u: FloatArray, q_u: FloatArray, lb_u: FloatArray, ub_u: FloatArray, G_rows: FloatArray, h_rows: FloatArray,
-    G_hard: FloatArray, h_hard: FloatArray, rho: float,
+    G_hard: FloatArray, h_hard: FloatArray, rho: float, big: float, rows: NDArray[np.int64],
 ) -> tuple[FloatArray, int, int]:
-    """:meth:`InfeasibilityPolicy.relaxed_problem` for linear rows ``G_rows u <= h_rows`` (every
-    softened row of every method is linear) and hard rows ``G_hard u <= h_hard``, built and
-    solved in one compiled call.
-
-    Variables ``[u; t]``, one slack per soft row: ``G_i u - t_i <= h_i``, ``0 <= t <= big``;
-    cost ``1/2 u^T P_u u + q_u^T u + rho (||t||^2 + sum t)``. Returns ``(x, status, iterations)``.
-    """
+    """The slack QP of :func:`_relaxed_linear_qp` with a slack for the soft rows ``rows`` only
+    (the others left out): variables ``[u; t_rows]``. Returns ``(x, status, iterations)``."""
     nv = q_u.shape[0]
-    ns = G_rows.shape[0]
+    ns = rows.shape[0]
+    nh = G_hard.shape[0]
     n = nv + ns
     P = np.zeros((n, n))
     copy_rows(P, 0, P_u)
@@ -44,28 +40,83 @@ def _relaxed_linear_qp(
     ub = np.empty(n)
     copy_1d(lb, 0, lb_u)
     copy_1d(ub, 0, ub_u)
-    big = 0.0
-    for i in range(ns):
-        big = max(big, abs(h_rows[i]))
-    big = 1e3 + 10.0 * big
-    nh = G_hard.shape[0]
     G = np.zeros((ns + nh, n))
     h = np.empty(ns + nh)
-    for i in range(ns):
-        P[nv + i, nv + i] = 2.0 * rho
-        q[nv + i] = rho
-        lb[nv + i] = 0.0
-        ub[nv + i] = big
+    for k in range(ns):
+        i = rows[k]
+        P[nv + k, nv + k] = 2.0 * rho
+        q[nv + k] = rho
+        lb[nv + k] = 0.0
+        ub[nv + k] = big
         for j in range(nv):
-            G[i, j] = G_rows[i, j]
-        G[i, nv + i] = -1.0
-        h[i] = h_rows[i]
+            G[k, j] = G_rows[i, j]
+        G[k, nv + k] = -1.0
+        h[k] = h_rows[i]
     for i in range(nh):
         for j in range(nv):
             G[ns + i, j] = G_hard[i, j]
         h[ns + i] = h_hard[i]
     x, _, status, it = solve_qp_dual(P, q, lb, ub, G, h, 0)
     return x, status, it
+
+
+@njit(cache=True)
+def _relaxed_linear_qp(
+    P_u: FloatArray, q_u: FloatArray, lb_u: FloatArray, ub_u: FloatArray, G_rows: FloatArray, h_rows: FloatArray,
+    G_hard: FloatArray, h_hard: FloatArray, rho: float,
+) -> tuple[FloatArray, int, int]:
+    """:meth:`InfeasibilityPolicy.relaxed_problem` for linear rows ``G_rows u <= h_rows`` (every
+    softened row of every method is linear) and hard rows ``G_hard u <= h_hard``, built and
+    solved in compiled calls.
+
+    Variables ``[u; t]``, one slack per soft row: ``G_i u - t_i <= h_i``, ``0 <= t <= big``;
+    cost ``1/2 u^T P_u u + q_u^T u + rho (||t||^2 + sum t)``. Returns ``(x, status, iterations)``.
+
+    Solved on a working set of soft rows (docs/maths.md, "The relaxed step"): first the rows
+    violated at the box-clipped unconstrained minimum, then, while the answer violates a
+    row left out (beyond the QP's own tolerance ``1e-12 (1 + |h_i|)``), the problem again
+    with those rows added. A row left out holds with ``t_i = 0`` at the answer, so the
+    answer is the full problem's optimum (the problem is strictly convex); each QP has
+    ``nv`` plus the working set's variables instead of ``nv`` plus every soft row.
+    """
+    nv = q_u.shape[0]
+    ns = G_rows.shape[0]
+    big = 0.0
+    for i in range(ns):
+        big = max(big, abs(h_rows[i]))
+    big = 1e3 + 10.0 * big
+    u0 = _spd_solve(P_u, -q_u)
+    for j in range(nv):
+        u0[j] = min(max(u0[j], lb_u[j]), ub_u[j])
+    use = np.zeros(ns, dtype=np.bool_)
+    for i in range(ns):
+        r = -h_rows[i]
+        for j in range(nv):
+            r += G_rows[i, j] * u0[j]
+        use[i] = r > 0.0
+    its = 0
+    while True:
+        rows = np.nonzero(use)[0]
+        xs, status, it = _slack_subproblem(P_u, q_u, lb_u, ub_u, G_rows, h_rows, G_hard, h_hard, rho, big, rows)
+        its += it
+        x = np.zeros(nv + ns)
+        for j in range(nv):
+            x[j] = xs[j]
+        for k in range(rows.shape[0]):
+            x[nv + rows[k]] = xs[nv + k]
+        if status != SOLVED:
+            return x, status, its
+        added = False
+        for i in range(ns):
+            if not use[i]:
+                r = -h_rows[i]
+                for j in range(nv):
+                    r += G_rows[i, j] * x[j]
+                if r > 1e-12 * (1.0 + abs(h_rows[i])):
+                    use[i] = True
+                    added = True
+        if not added:
+            return x, status, its
 
 
 @njit(cache=True)
@@ -92,11 +143,12 @@ _PASSED, _SOLVED, _INFEASIBLE, _FAILED = 0, 1, 2, 3
 def _first_solve(
     u_nom: FloatArray, diagonal: bool, P: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray, G: FloatArray,
     h: FloatArray, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, cones: bool, tol: float,
-    step_tol: float, max_iter: int, smooth: float,
+    step_tol: float, max_iter: int, smooth: float, x0: FloatArray,
 ) -> tuple[int, FloatArray, int]:
     """The first try of every step in one compiled call: the passthrough test, then the
     default backend's solve (``cuts``: :func:`~wbsafe.solvers.cutting_planes.sqp_socp` for
-    cones, ``dual``: :func:`~wbsafe.solvers.dual_qp.solve_qp_dual` for linear rows).
+    cones, started at ``x0`` when it has ``n`` entries; ``dual``:
+    :func:`~wbsafe.solvers.dual_qp.solve_qp_dual` for linear rows).
 
     Passthrough: :func:`_passthrough_point`. Returns ``(outcome, x, iterations)``:
     ``_PASSED`` or ``_SOLVED`` (``x`` within the box), ``_INFEASIBLE`` (proved by an
@@ -108,7 +160,7 @@ def _first_solve(
         return _PASSED, x, 0
     n = u_nom.shape[0]
     if cones:
-        outcome, x, it, status = sqp_socp(P, q, lb, ub, G, h, A, b, c, d, tol, step_tol, max_iter, smooth)
+        outcome, x, it, status = sqp_socp(P, q, lb, ub, G, h, A, b, c, d, tol, step_tol, max_iter, smooth, x0)
         if status == INFEASIBLE:
             return _INFEASIBLE, x, it
         code = _SOLVED if outcome == SQP_CONVERGED else _FAILED
@@ -122,6 +174,128 @@ def _first_solve(
             return _FAILED, x, it
         x[j] = min(max(x[j], lb[j]), ub[j])  # solvers meet bounds to their tolerance
     return code, x, it
+
+
+#: outcomes of :func:`_relaxed_step`
+_BLENDED, _SLACKED, _UNANSWERED = 0, 1, 2
+
+
+@njit(cache=True)
+def _relaxed_step(
+    P: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray, G_lin: FloatArray, h_lin: FloatArray,
+    hard: NDArray[np.bool_], A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, c_soft: FloatArray,
+    d_soft: FloatArray, blend: bool, slack: bool, blend_steps: int, rho: float, tol: float, step_tol: float,
+    max_iter: int, smooth: float,
+) -> tuple[int, FloatArray, float, FloatArray, int]:
+    """The policy's ``blend`` and ``slack`` steps of an infeasible step in one compiled call
+    (:meth:`InfeasibilityPolicy.run` after an infeasible first try; a test holds the two
+    equal step by step).
+
+    ``G_lin``/``h_lin`` (s + e rows): the self-collision and extra rows, ``hard`` those kept
+    hard; ``A, b, c, d``: the obstacle cones (P of them; none for a linear method);
+    ``0 <= c_soft u + d_soft``: the obstacle rows softened. The slack QP
+    (:func:`_relaxed_linear_qp`) comes first: with ``blend`` (the caller's: a cone method
+    with cones this step and ``blend_steps > 0``), if it needs no slack,
+    the largest share ``s`` of the cones that is feasible is bisected ``blend_steps``
+    times, each SQP started at the last feasible command; else, with ``slack``, its answer
+    (the hard rows softened too if they cannot hold).
+
+    Returns ``(outcome, u, share, slacks (P + s + e,), iterations)``; ``outcome``
+    ``_BLENDED``, ``_SLACKED`` or ``_UNANSWERED`` (the caller goes on with the policy's
+    Python solvers).
+    """
+    nv = q.shape[0]
+    n_obs = c_soft.shape[0]
+    n_lin = h_lin.shape[0]
+    n_hard = 0
+    for i in range(n_lin):
+        n_hard += hard[i]
+    slacks = np.zeros(n_obs + n_lin)
+    for soften_all in (False, True):
+        if soften_all and n_hard == 0:
+            break
+        nh = 0 if soften_all else n_hard
+        ns = n_obs + n_lin - nh
+        G_rows = np.empty((ns, nv))
+        h_rows = np.empty(ns)
+        G_hard = np.empty((nh, nv))
+        h_hard = np.empty(nh)
+        for i in range(n_obs):
+            for j in range(nv):
+                G_rows[i, j] = -c_soft[i, j]
+            h_rows[i] = d_soft[i]
+        r = n_obs
+        rh = 0
+        for i in range(n_lin):
+            if hard[i] and not soften_all:
+                for j in range(nv):
+                    G_hard[rh, j] = G_lin[i, j]
+                h_hard[rh] = h_lin[i]
+                rh += 1
+            else:
+                for j in range(nv):
+                    G_rows[r, j] = G_lin[i, j]
+                h_rows[r] = h_lin[i]
+                r += 1
+        x, status, its = _relaxed_linear_qp(P, q, lb, ub, G_rows, h_rows, G_hard, h_hard, rho)
+        finite = True
+        for j in range(x.shape[0]):
+            finite = finite and np.isfinite(x[j])
+        if blend and not soften_all and status == SOLVED and finite:
+            t_max = 0.0
+            for j in range(nv, x.shape[0]):
+                t_max = max(t_max, x[j])
+            if t_max <= 1e-9:  # share 0 holds: bisect the share of the cones
+                best = x[:nv].copy()
+                lo = 0.0
+                hi = 1.0
+                k, m = A.shape[0], A.shape[1]
+                As = np.empty_like(A)
+                bs = np.empty_like(b)
+                cs = np.empty_like(c)
+                ds = np.empty(k)
+                for _ in range(blend_steps):
+                    mid = 0.5 * (lo + hi)
+                    for i in range(k):
+                        for rr in range(m):
+                            bs[i, rr] = mid * b[i, rr]
+                            for j in range(nv):
+                                As[i, rr, j] = mid * A[i, rr, j]
+                        for j in range(nv):
+                            cs[i, j] = c_soft[i, j] + mid * (c[i, j] - c_soft[i, j])
+                        ds[i] = d_soft[i] + mid * (d[i] - d_soft[i])
+                    outcome, xs, it, _ = sqp_socp(P, q, lb, ub, G_lin, h_lin, As, bs, cs, ds, tol, step_tol, max_iter,
+                                                  smooth, best)
+                    its += it
+                    ok = outcome == SQP_CONVERGED
+                    for j in range(nv):
+                        ok = ok and np.isfinite(xs[j])
+                    if ok:
+                        best = xs
+                        lo = mid
+                    else:
+                        hi = mid
+                for j in range(nv):
+                    best[j] = min(max(best[j], lb[j]), ub[j])
+                return _BLENDED, best, lo, slacks, its
+        if not slack:
+            return _UNANSWERED, np.zeros(nv), np.nan, slacks, its
+        if status == SOLVED and finite:
+            u = np.empty(nv)
+            for j in range(nv):
+                u[j] = min(max(x[j], lb[j]), ub[j])
+            for i in range(n_obs):
+                slacks[i] = max(x[nv + i], 0.0)
+            r = n_obs
+            for i in range(n_lin):
+                if not hard[i] or soften_all:
+                    slacks[n_obs + i] = max(x[nv + r], 0.0)
+                    r += 1
+            return _SLACKED, u, np.nan, slacks, its
+        if status != INFEASIBLE or soften_all:
+            return _UNANSWERED, np.zeros(nv), np.nan, slacks, its
+        blend = False  # the hard rows cannot hold: soften them (the blend needs them hard)
+    return _UNANSWERED, np.zeros(nv), np.nan, slacks, 0
 
 
 @njit(cache=True)

@@ -145,8 +145,7 @@ class InfeasibilityPolicy:
         cons = fp.obstacle_constraints
         if not barrier.has_cones or not len(cons):
             return cons
-        kappa = float(getattr(barrier, "kappa", _DEFAULT_KAPPA))
-        key = (float(barrier.alpha), max(float(barrier.margin), self.relax_margin), kappa)
+        key = self.relaxation_params(barrier)
         if self._relax_key != key:  # a policy may serve several filters, or change its margin
             self._relax_barrier = DrRadiusBarrier(alpha=key[0], margin=key[1], kappa=key[2])
             self._relax_key = key
@@ -154,6 +153,13 @@ class InfeasibilityPolicy:
         geom = PairGeometry.trusted(p.p, p.J, p.d_s, p.obstacle)
         assert self._relax_barrier is not None
         return self._relax_barrier.constraints_from_arrays(geom, fp.means, fp.covs)
+
+    def relaxation_params(self, barrier: _Barrier) -> tuple[float, float, float]:
+        """``(alpha [1/s], margin [m], kappa)`` of the ``dr-radius`` rows a cone method softens
+        (:meth:`relaxation_rows`): the barrier's alpha, the larger of its margin and
+        ``relax_margin``, its kappa (1.2 for a barrier without one)."""
+        kappa = float(getattr(barrier, "kappa", _DEFAULT_KAPPA))
+        return float(barrier.alpha), max(float(barrier.margin), self.relax_margin), kappa
 
     def blended_problem(self, barrier: _Barrier, fp: FilterProblem, share: float,
                         soft: ConstraintBatch | None = None) -> ConicProblem:

@@ -45,18 +45,23 @@ from numpy.typing import ArrayLike, NDArray
 
 from wbsafe._frozen import assemble
 from wbsafe.barriers import BARRIERS, Barrier, ConstraintBatch, make_barrier
+from wbsafe.barriers._kernels import nominal_rows
 from wbsafe.barriers.base import check_param
 from wbsafe.environment import Shape
 from wbsafe.estimation import Belief
 from wbsafe.exceptions import ParameterError, ShapeError
 from wbsafe.filter._kernels import (
+    _BLENDED,
     _FAILED,
+    _INFEASIBLE,
     _PASSED,
+    _SLACKED,
     _SOLVED,
     _first_solve,
     _nonfinite_flags,
     _pairs_rows_bounds,
     _passthrough_point,
+    _relaxed_step,
 )
 from wbsafe.filter.constraints import Constraint, EnvironmentConstraint, check_rows
 from wbsafe.filter.obstacle import Obstacle
@@ -65,7 +70,7 @@ from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus, _fi
 from wbsafe.geometry import capsule_endpoints, stand_in_table
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, SolverBackend, make_solver
-from wbsafe.solvers.cutting_planes import CuttingPlaneBackend
+from wbsafe.solvers.cutting_planes import _COLD, CuttingPlaneBackend
 
 FloatArray = NDArray[np.float64]
 
@@ -583,11 +588,15 @@ class SafetyFilter:
         if self._solver_override is None:  # the default backends: passthrough and solve in one compiled call
             outcome, x, iters = _first_solve(st.u_nom, diagonal, st.P, st.q_cost, st.lb, st.ub, st.G, st.h,
                                              cones[0], cones[1], cones[2], cones[3], has_cones,
-                                             *self._cut_settings)
+                                             *self._cut_settings, _COLD)
             if outcome == _PASSED:
                 return x, FilterStatus.SOLVED, "passthrough", 0, np.zeros(n_slack), 1.0, None
             if outcome == _SOLVED:
                 return x, FilterStatus.SOLVED, backend.name, iters, np.zeros(n_slack), 1.0, None
+            if outcome == _INFEASIBLE:
+                relaxed = self._relaxed_compiled(st, n_slack)
+                if relaxed is not None:
+                    return relaxed
         else:
             x, passed = _passthrough_point(st.u_nom, diagonal, st.lb, st.ub, st.G, st.h, cones[0], cones[1],
                                            cones[2], cones[3])
@@ -596,6 +605,42 @@ class SafetyFilter:
         fp = _filter_problem(st)
         u, status, solver, iters, slack, blend = self._solve_problem(fp, backend, outcome)
         return u, status, solver, iters, slack, blend, fp
+
+    def _relaxed_compiled(self, st: _StepArrays, n_slack: int) -> tuple[FloatArray, FilterStatus, str, int, FloatArray,
+                                                                         float, None] | None:
+        """The policy's blend and slack steps after an infeasible first try in one compiled
+        call (:func:`_relaxed_step`), for the policy class itself with the blend before the
+        slack; None when that does not apply or does not answer (the policy's Python road
+        then runs the whole chain)."""
+        pol = self.policy
+        steps = tuple(c for c in pol.chain if c in ("blend", "slack"))
+        if type(pol) is not InfeasibilityPolicy or steps not in (("blend", "slack"), ("blend",), ("slack",)):
+            return None
+        jj, p, d_s, J = st.pair_arrays[:4]
+        A, b, c, d, cone_part = st.rows
+        if self.barrier.has_cones and len(jj):
+            alpha, margin, kappa = pol.relaxation_params(self.barrier)
+            _, _, c_soft, d_soft = nominal_rows(p, J, jj, d_s, st.means, st.covs, alpha, margin, kappa)
+        else:
+            c_soft, d_soft = c, d
+        if len(st.extra_h):
+            lin_G, lin_h = np.vstack((st.self_G, st.extra_G)), np.concatenate((st.self_h, st.extra_h))
+            hard = np.zeros(len(lin_h), dtype=bool)
+            start = len(st.self_h)
+            for _name, n, is_hard in st.extra_blocks:
+                hard[start:start + n] = is_hard
+                start += n
+        else:
+            lin_G, lin_h, hard = st.self_G, st.self_h, np.zeros(len(st.self_h), dtype=bool)
+        blend = "blend" in steps and pol.blend_steps > 0 and cone_part
+        code, u, share, slack, iters = _relaxed_step(st.P, st.q_cost, st.lb, st.ub, lin_G, lin_h, hard, A, b, c, d,
+                                                     c_soft, d_soft, blend, "slack" in steps, pol.blend_steps,
+                                                     pol.relax_weight, *self._cut_settings)
+        if code == _BLENDED:
+            return u, FilterStatus.RELAXED, f"{self._cuts.name}+blend", iters, np.zeros(n_slack), share, None
+        if code == _SLACKED:
+            return u, FilterStatus.RELAXED, "dual", iters, slack, math.nan, None
+        return None
 
     def _solve_problem(self, fp: FilterProblem, backend: SolverBackend, outcome: int) -> PolicyAnswer:
         """The rest of the step after a first try with ``outcome``: the policy's chain."""

@@ -217,10 +217,14 @@ def _prune_slack_cones(
 def sqp_socp(
     P: FloatArray, q: FloatArray, lb: FloatArray, ub: FloatArray, G: FloatArray, h: FloatArray,
     A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, tol: float, step_tol: float, max_iter: int,
-    smooth: float,
+    smooth: float, x0: FloatArray,
 ) -> tuple[int, FloatArray, int, int]:
     """The SQP rounds of the module docstring in one compiled call (the cone problem of
     :class:`~wbsafe.solvers.base.ConicProblem` as arrays, C-contiguous).
+
+    ``x0`` (n,) is the start (clipped to the box), or empty: the box-clipped unconstrained
+    minimum. The problem is strictly convex, so the start changes the answer only within
+    the stopping tolerances (a start near the answer saves rounds).
 
     Returns ``(outcome, x, rounds, qp_status)``: ``outcome`` is ``SQP_CONVERGED`` (``x``
     optimal), QP infeasible (``qp_status`` ``INFEASIBLE``: the SOCP is infeasible), round
@@ -238,7 +242,7 @@ def sqp_socp(
     copy_rows(G_qp, 0, G)
     h_qp = np.empty(r0 + k)
     copy_1d(h_qp, 0, h)
-    x = _spd_solve(P, -q)
+    x = _spd_solve(P, -q) if x0.shape[0] != n else x0.copy()
     for j in range(n):
         x[j] = min(max(x[j], lb[j]), ub[j])
     lam = np.zeros(k)
@@ -266,6 +270,10 @@ def sqp_socp(
             s2 += step[j] * step[j]
         step_norm = t * np.sqrt(s2)
     return _ROUND_LIMIT, np.zeros(n), max_iter, SOLVED
+
+
+#: the empty start of :func:`sqp_socp`: its own (the box-clipped unconstrained minimum)
+_COLD = np.zeros(0)
 
 
 class CuttingPlaneBackend(SolverBackend):
@@ -304,7 +312,7 @@ class CuttingPlaneBackend(SolverBackend):
         c = np.ascontiguousarray(c)
         d = np.ascontiguousarray(problem.d)
         outcome, x, it, qp_status = sqp_socp(P, q, lb, ub, G, h, A, b, c, d, self.tol, self.step_tol, self.max_iter,
-                                         self.smooth)
+                                             self.smooth, _COLD)
         if outcome == SQP_CONVERGED:
             return Solution(True, x, "solved", self.name, it, time.perf_counter() - t0)
         if outcome == _QP_INFEASIBLE:
