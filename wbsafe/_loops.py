@@ -17,14 +17,14 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def copy_1d(dst: NDArray[np.generic], start: int, src: NDArray[np.generic]) -> None:
     """``dst[start:start + len(src)] = src`` for 1-D arrays."""
     for i in range(src.shape[0]):
         dst[start + i] = src[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def copy_rows(dst: FloatArray, start: int, src: FloatArray) -> None:
     """``dst[start:start + m, :n] = src`` for a 2-D ``src`` of shape (m, n)."""
     for i in range(src.shape[0]):

@@ -210,7 +210,7 @@ def _check_mode(mode: str) -> AmbiguityMode:
     return mode  # type: ignore[return-value]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sym3_eig_extremes(S: NDArray[np.float64]) -> tuple[float, float]:
     """Smallest and largest eigenvalue of a symmetric 3x3 matrix (trigonometric closed form)."""
     p1 = S[0, 1] ** 2 + S[0, 2] ** 2 + S[1, 2] ** 2

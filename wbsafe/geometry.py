@@ -150,7 +150,7 @@ def capsule_endpoints(oMi: FloatArray, joint: IntArray, ends: FloatArray) -> tup
     return a, b
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def write_unit(out: FloatArray, row: int, vx: float, vy: float, vz: float, norm: float) -> None:
     """``out[row] = v / norm``, the contact normal; ``(0, 0, 1)`` when the points coincide
     (``norm <= 1e-12``: any unit vector is a valid subgradient there)."""
@@ -160,7 +160,7 @@ def write_unit(out: FloatArray, row: int, vx: float, vy: float, vz: float, norm:
         out[row, 0], out[row, 1], out[row, 2] = 0.0, 0.0, 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sphere_pairs(
     a: FloatArray,
     b: FloatArray,
@@ -247,7 +247,7 @@ def point_jacobians(points: FloatArray, capsule: IntArray, J_world: FloatArray, 
     return J
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def distance_gradients(
     p1: FloatArray,
     p2: FloatArray,
@@ -281,12 +281,12 @@ def distance_gradients(
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clamp01(v: float) -> float:
     return 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def closest_segment_segment(
     d1x: float, d1y: float, d1z: float, d2x: float, d2y: float, d2z: float, rx: float, ry: float, rz: float
 ) -> tuple[float, float]:
@@ -553,7 +553,7 @@ def self_pair_arrays(
     return kept, dist, p1, p2, n, distance_gradients(p1, p2, n, kept, J_world, support)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def step_pair_arrays(
     oMi: FloatArray, cap_joint: IntArray, cap_ends: FloatArray, radius: FloatArray, use: NDArray[np.bool_],
     centres: FloatArray, radii: FloatArray, max_distance: float, self_pairs: IntArray, reach: FloatArray,

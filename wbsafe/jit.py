@@ -5,7 +5,8 @@ The kernels are numba functions cached on disk (``cache=True``: ``$NUMBA_CACHE_D
 fraction of a second; the first process on a machine compiles them, which takes about
 30 s of one core. :func:`precompile` halves that on a machine with two cores or more: a
 child process compiles the solver kernels (the SQP of the cone methods, the dual QP of the
-linear ones, the slack QP) from their signatures (:func:`solver_signatures`), while this
+linear ones, the slack QP and the relaxed step) from their signatures
+(:func:`solver_signatures`), while this
 process compiles the geometry and barrier kernels by assembling one problem per method.
 This process then waits for the child, and :meth:`SafetyFilter.warmup` loads what the child
 cached and compiles what is left (every path of a step).
@@ -75,10 +76,11 @@ def compile_solver_kernels(names: Sequence[str] | None = None) -> None:
             disp.compile(sig)
 
 
-#: the kernels the child process compiles: the first solve and all it calls (the SQP and
-#: the dual QP); this process takes the slack QP after its own share (module docstring)
-_CHILD_KERNELS = ("wbsafe.filter._kernels:_first_solve",)
-_PARENT_KERNELS = ("wbsafe.filter._kernels:_relaxed_linear_qp", "wbsafe.filter._kernels:_relaxed_step")
+#: the kernels the child process compiles: the relaxed step with all it calls (the SQP, the
+#: dual QP, the slack QP); the parent compiles the geometry and the rows meanwhile, then
+#: the first solve, whose SQP the child has cached by then (module docstring)
+_CHILD_KERNELS = ("wbsafe.filter._kernels:_relaxed_step",)
+_PARENT_KERNELS = ("wbsafe.filter._kernels:_first_solve",)
 
 
 def _stamp_key() -> str:
@@ -137,6 +139,7 @@ def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-ti
         return False
     import numpy as np
 
+    from wbsafe.barriers._kernels import nominal_rows
     from wbsafe.filter import Obstacle, SafetyFilter
     from wbsafe.robot import Robot
 
@@ -154,7 +157,7 @@ def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-ti
             child = None  # no room to spawn: all of it here
     try:
         if child is None:
-            compile_solver_kernels(_CHILD_KERNELS)
+            compile_solver_kernels(_CHILD_KERNELS + _PARENT_KERNELS)
         rob = robot if isinstance(robot, Robot) else Robot.load(robot)
         filters = [SafetyFilter(rob, method=m) for m in todo]
         q = np.array(rob.home, dtype=float)
@@ -164,7 +167,10 @@ def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-ti
         arm = Obstacle(np.r_[hand + np.array([0.0, 0.2, 0.0]), 0.0, 0.3, 0.0], cov, 0.04,
                        half_segment=np.array([0.0, 0.0, 0.1]))  # a capsule obstacle's stand-ins
         for sf in filters:  # the geometry and each method's rows, while the child compiles the solvers
-            sf.build(q, np.zeros(rob.nv), [near, arm])
+            fp = sf.build(q, np.zeros(rob.nv), [near, arm])
+        p = fp.pairs  # the softened rows of a relaxed step
+        nominal_rows(p.p, p.J, p.obstacle, p.d_s, fp.means, fp.covs, 10.0, 0.05, 1.2)
+        rob.kinematics(q).obstacle_pairs(near.mean[None, :3], np.array([near.radius]))  # a trial's truth
         compile_solver_kernels(_PARENT_KERNELS)
         if child is not None and child.wait() != 0:
             compile_solver_kernels(_CHILD_KERNELS)  # the child failed: compile here

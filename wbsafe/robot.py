@@ -828,7 +828,8 @@ class KinematicState:
         fk = robot._fk_tables
         oMi = joint_placements(q, *fk) if fk is not None else np.array(data.oMi)
         # reshape: eigenpy returns a 6x1 Jacobian (a one-joint robot) as a vector
-        return np.array(data.J).reshape(6, model.nv), oMi
+        # C order and writable, as the compiled kinematics' (one compiled variant of each kernel)
+        return np.ascontiguousarray(data.J).reshape(6, model.nv), oMi
 
     @staticmethod
     def joints_compiled(robot: Robot, q: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -871,8 +872,9 @@ class KinematicState:
         Returns:
             :class:`ObstaclePairs`, ordered capsule-major.
         """
-        C = np.ascontiguousarray(centres, dtype=float).reshape(-1, 3)
-        Rr = np.ascontiguousarray(radii, dtype=float).reshape(-1)
+        # C order and writable: one compiled variant of the kernel
+        C = np.require(np.asarray(centres, dtype=float).reshape(-1, 3), requirements=["C", "W"])
+        Rr = np.require(np.asarray(radii, dtype=float).reshape(-1), requirements=["C", "W"])
         if Rr.shape[0] != C.shape[0]:
             raise ShapeError(f"radii must have shape ({C.shape[0]},) to match centres, got {Rr.shape}")
         if not np.isfinite(C.sum() + Rr.sum()):

@@ -168,7 +168,7 @@ def tight_rows(
     return A, b, c, d, any_cone
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _factor6(S: FloatArray, L: FloatArray) -> None:
     """``L`` (6, 6) with ``L L^T = S``: Cholesky, or ``V sqrt(max(w, 0))`` from the
     eigenvectors when a pivot is not positive (a singular belief)."""

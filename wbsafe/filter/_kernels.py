@@ -21,7 +21,7 @@ from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, solve_qp_dual
 FloatArray = NDArray[np.float64]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _slack_subproblem(
     P_u: FloatArray, q_u: FloatArray, lb_u: FloatArray, ub_u: FloatArray, G_rows: FloatArray, h_rows: FloatArray,
     G_hard: FloatArray, h_hard: FloatArray, rho: float, big: float, rows: NDArray[np.int64],
@@ -298,7 +298,7 @@ def _relaxed_step(
     return _UNANSWERED, np.zeros(nv), np.nan, slacks, 0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _box_bounds(vmax: FloatArray, iq: NDArray[np.int64], iv: NDArray[np.int64], lo: FloatArray, hi: FloatArray,
                 q: FloatArray, alpha: float) -> tuple[FloatArray, FloatArray]:
     """``max(-vmax, alpha (lo - q)) <= u <= min(vmax, alpha (hi - q))``, kept ordered.
@@ -337,7 +337,7 @@ def _nonfinite_flags(q: FloatArray, u: FloatArray) -> int:
     return flags
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _diag_offsets(P: int, S: int, nv: int) -> tuple[int, int, int, int, int, int, int, int, int]:
     """Where each diagnostic field of P obstacle pairs and S self pairs lies in the float
     buffer of :func:`_pairs_rows_bounds` (the one definition of its layout): the starts of

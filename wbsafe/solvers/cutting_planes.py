@@ -43,7 +43,7 @@ from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED, STATUS_NAMES, cholesky_lo
 SQP_CONVERGED, _QP_INFEASIBLE, _ROUND_LIMIT, _QP_FAILED = 0, 1, 2, 3
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _linearise(
     A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, x: FloatArray, lam: FloatArray,
     P: FloatArray, q: FloatArray, H: FloatArray, f_qp: FloatArray, G_qp: FloatArray, h_qp: FloatArray, r0: int,
@@ -105,7 +105,7 @@ def _linearise(
     return fmax
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _merit(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
            x: FloatArray, mu: float, smooth: float) -> float:
     """``1/2 x^T P x + q^T x + mu sum_i max(0, f_i(x))`` (the quadratic in loops: a BLAS
@@ -124,7 +124,7 @@ def _merit(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatA
     return val
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _line_search(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
                  x: FloatArray, step: FloatArray, lam: FloatArray, smooth: float) -> float:
     """Backtracking on the exact penalty ``cost + mu sum max(0, f_i)``, ``mu > max lambda``."""
@@ -141,7 +141,7 @@ def _line_search(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: 
     return 1.0  # no decrease found (at the optimum to round-off): take the full step
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _spd_solve(P: FloatArray, rhs: FloatArray) -> FloatArray:
     """``P^{-1} rhs`` for a small symmetric positive definite ``P`` by
     :func:`~wbsafe.solvers.dual_qp.cholesky_lower` (NaN when ``P`` is not positive
@@ -165,7 +165,7 @@ def _spd_solve(P: FloatArray, rhs: FloatArray) -> FloatArray:
     return x
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _prune_slack_cones(
     A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, lb: FloatArray, ub: FloatArray, tol: float = 0.0
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:

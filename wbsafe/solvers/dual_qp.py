@@ -48,7 +48,7 @@ STATUS_NAMES = {
 _NO_BOUND = 1e20
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _givens(a: float, b: float) -> tuple[float, float, float]:
     """``(c, s, r)`` with ``[c s; -s c] [a; b] = [r; 0]``, ``r >= 0``."""
     r = np.sqrt(a * a + b * b)
@@ -57,7 +57,7 @@ def _givens(a: float, b: float) -> tuple[float, float, float]:
     return a / r, b / r, r
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cholesky_lower(H: FloatArray) -> tuple[FloatArray, bool]:
     """``L`` (n, n) lower triangular with ``H = L L^T``, and whether ``H`` was positive
     definite (loops: LAPACK's call overhead dominates at these sizes)."""
