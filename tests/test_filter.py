@@ -1288,3 +1288,28 @@ def test_compiled_relaxed_step_equals_the_policy(ur3: Robot, method: str) -> Non
                 worst = max(worst, float(np.abs(a.u - b.u).max()))
                 seen[a.solver] = seen.get(a.solver, 0) + 1
     assert seen.get("dual", 0) > 0 and (method == "dr-radius" or seen.get("cuts+blend", 0) > 0), seen
+
+
+def test_warm_start_saves_rounds_and_keeps_the_answer(ur3: Robot) -> None:
+    """Starting each step's SQP at the previous command: fewer rounds on the benchmark's
+    sweep, the same commands within the solver's tolerance, and warmup() leaves it cold."""
+    from wbsafe.bench import record_scene
+
+    sc = record_scene(ur3, 7, 600)
+    warm, cold = SafetyFilter(ur3), SafetyFilter(ur3, warm_start=False)
+    assert warm.warm_start and not cold.warm_start
+    rounds = {True: [], False: []}
+    worst = 0.0
+    for i, obs in enumerate(sc.obstacles):
+        u_nom = sc.qdot_ref[i] + 0.3 * np.sin(0.05 * i + np.arange(ur3.nv))
+        a, b = warm.solve(sc.q_ref[i], u_nom, obs), cold.solve(sc.q_ref[i], u_nom, obs)
+        assert (a.status, a.solver) == (b.status, b.solver)
+        worst = max(worst, float(np.abs(a.u - b.u).max()))
+        if a.solver == "cuts":
+            rounds[True].append(a.iterations)
+            rounds[False].append(b.iterations)
+    assert len(rounds[True]) > 50
+    assert worst < 1e-8
+    assert np.mean(rounds[True]) < np.mean(rounds[False]) - 0.3
+    warm.warmup()
+    assert warm._warm_x.shape == (0,)

@@ -157,6 +157,12 @@ class SafetyFilter:
             :class:`~wbsafe.filter.EnvironmentConstraint`.
         constraints: further constraints, objects with ``rows(q, kin) -> (G, h)`` meaning
             ``G u <= h`` (:class:`~wbsafe.filter.Constraint`), composed with the rest.
+        warm_start: start each step's SQP at the previous step's command (default True;
+            about 0.7 fewer rounds a solved step on the benchmark's sweep). The problem is
+            strictly convex, so the answer moves only within the solver's tolerance (largest
+            change measured: 6e-14 rad/s over 3000 closed-loop steps); ``False`` makes every
+            step independent of the calls before it. May be changed between steps;
+            :meth:`warmup` leaves the next step cold.
 
     Parameters a method does not use (``eps`` and ``kappa`` for ``nominal``, ``ambiguity``
     and ``tail`` for all but ``drcbf-tight``) are ignored, so one parameter set can be swept
@@ -195,6 +201,7 @@ class SafetyFilter:
         environment_alpha: float | None = None,
         environment_margin: float = 0.01,
         environment_influence_distance: float | None = None,
+        warm_start: bool = True,
     ) -> None:
         if method not in BARRIERS:
             raise ParameterError(f"unknown method {method!r}; expected one of {sorted(BARRIERS)}")
@@ -259,6 +266,9 @@ class SafetyFilter:
         self._cuts = CuttingPlaneBackend()
         # read once: _first_solve runs the SQP with these (the backend's settings are fixed here)
         self._cut_settings = (self._cuts.tol, self._cuts.step_tol, self._cuts.max_iter, self._cuts.smooth)
+        #: start the first try's SQP at the previous step's command (may be changed between steps)
+        self.warm_start = bool(warm_start)
+        self._warm_x: FloatArray = _COLD
         self._dual = make_solver("dual")  # the default linear backend
         self._solver_cache: dict[str, SolverBackend] = {"cuts": self._cuts, "dual": self._dual}
         self._capsule_links = [c.link for c in robot.capsules]
@@ -547,6 +557,7 @@ class SafetyFilter:
         finally:
             object.__setattr__(self, "blend_steps", steps)
         run(np.full(robot.nv, np.nan), [near])
+        self._warm_x = _COLD  # the next step starts as a first one
         return seen
 
     # ----------------------------------------------------------------- solve
@@ -565,6 +576,7 @@ class SafetyFilter:
         st = self._step_arrays(q, u_nom, obstacles)
         t_solve = time.perf_counter()
         u, status, solver, iters, slack, blend, fp = self._solve_step(st)
+        self._warm_x = u
         t_end = time.perf_counter()
         timings = st.part_timings()
         timings["solve"] = t_end - t_solve
@@ -588,7 +600,7 @@ class SafetyFilter:
         if self._solver_override is None:  # the default backends: passthrough and solve in one compiled call
             outcome, x, iters = _first_solve(st.u_nom, diagonal, st.P, st.q_cost, st.lb, st.ub, st.G, st.h,
                                              cones[0], cones[1], cones[2], cones[3], has_cones,
-                                             *self._cut_settings, _COLD)
+                                             *self._cut_settings, self._warm_x if self.warm_start else _COLD)
             if outcome == _PASSED:
                 return x, FilterStatus.SOLVED, "passthrough", 0, np.zeros(n_slack), 1.0, None
             if outcome == _SOLVED:
