@@ -769,3 +769,20 @@ def test_dir_effective_radius_is_where_rest_becomes_feasible_in_the_worst_direct
         geom = PairGeometry.single(centre + R * unit(rng.normal(size=3)), rng.normal(size=(3, NV)), d_s)
         assert b.constraints(geom, [bel]).residual(np.zeros(NV))[0] <= 1e-12
     assert b.effective_radius(0.1, Belief(np.zeros(6), np.zeros((6, 6)))) == pytest.approx(0.1, rel=1e-12)
+
+
+@pytest.mark.parametrize("method,kw", [("drcbf-tight", {}), ("drcbf-tight", {"ambiguity": "joint"}),
+                                       ("drcbf-tight", {"tail": "markov"}), ("nominal", {}), ("fixed-margin", {}),
+                                       ("dr-radius", {}), ("drcbf-dir", {}), ("drcbf", {})])
+def test_effective_radii_equal_the_one_at_a_time_radius(method: str, kw: dict) -> None:
+    """The batched safety radius of a trial's beliefs is the scalar one, bit for bit."""
+    rng = np.random.default_rng(3)
+    covs = np.array([(B := rng.normal(size=(6, 6)) * 0.05) @ B.T for _ in range(9)])
+    covs[4] = 0.0  # a known obstacle
+    d_s = rng.uniform(0.05, 0.2, 9)
+    b = make_barrier(method, **kw)
+    batch = b.effective_radii(d_s, covs)
+    one = np.array([b.effective_radius(d, Belief(np.zeros(6), c)) for d, c in zip(d_s, covs, strict=True)])
+    assert batch.shape == (9,) and np.all(batch >= d_s)
+    np.testing.assert_array_equal(batch, one)
+    assert b.effective_radii(np.zeros(0), np.zeros((0, 6, 6))).shape == (0,)

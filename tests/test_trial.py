@@ -150,6 +150,25 @@ def test_ground_truth_is_exact_near_and_a_lower_bound_far(ur3: Robot) -> None:
     assert near > 3
 
 
+def test_ground_truth_link_minimum_equals_the_full_matrix(ur3: Robot) -> None:
+    """The per-link minimum the trial records, with the far spheres skipped by their capsule
+    bound, is the full matrix's row minimum exactly; none, one and many spheres."""
+    gt = GroundTruthDistance(ur3)
+    rng = np.random.default_rng(5)
+    for t in range(60):
+        q = ur3.random_configuration(rng)
+        kin = ur3.kinematics(q)
+        k = rng.integers(len(ur3.capsules))
+        m = [0, 1, 7][t % 3]
+        C = 0.5 * (kin.a[k] + kin.b[k]) + rng.normal(scale=0.15, size=(m, 3))
+        R = rng.uniform(0.03, 0.1, m)
+        pairs = kin.obstacle_pairs(C, R)
+        full = gt.distances(q, C, R, pairs)
+        got = gt.link_minimum(q, C, R, pairs)
+        assert got.shape == (len(ur3.capsules),)
+        np.testing.assert_array_equal(got, full.min(axis=1) if m else np.full(len(ur3.capsules), np.inf))
+
+
 def test_bad_arguments(crossing: Scenario) -> None:
     from wbsafe.exceptions import ParameterError
 

@@ -497,6 +497,13 @@ class Barrier(abc.ABC):
             belief: The obstacle's belief.
         """
 
+    def effective_radii(self, d_s: FloatArray, covs: FloatArray) -> FloatArray:
+        """:meth:`effective_radius` of several obstacles at once: ``d_s`` (m,) [m], ``covs``
+        (m, 6, 6) their beliefs' covariances (valid ones: no check). Returns (m,) [m]. A
+        method whose radius has a closed form over a stack of beliefs overrides this."""
+        return np.array([self.effective_radius(float(d), Belief._trusted(np.zeros(6), np.array(c, dtype=float)))
+                         for d, c in zip(d_s, covs, strict=True)], dtype=float).reshape(-1)
+
     # ------------------------------------------------------------ subclass hooks
 
     @abc.abstractmethod

@@ -192,6 +192,15 @@ class DrcbfTightBarrier(Barrier):
             rob = C_xi * np.sqrt(z_xi2 + dist2)
         return g_nom + rob + T
 
+    def effective_radii(self, d_s: FloatArray, covs: FloatArray) -> FloatArray:
+        """:meth:`effective_radius` of a stack of beliefs in one pass (the same operations
+        per obstacle)."""
+        C_xi, C_v, T = self._obstacle_terms(np.ascontiguousarray(covs, dtype=np.float64).reshape(-1, 6, 6))
+        al = self.alpha
+        B = al * C_xi + C_v if self.ambiguity == "per-block" else C_xi * math.sqrt(1 + al * al)
+        d = np.asarray(d_s, dtype=float) + self.margin
+        return (B + np.sqrt(B * B + 4.0 * al * (al * d * d + T))) / (2.0 * al)
+
     def effective_radius(self, d_s: float, belief: Belief) -> float:
         """Distance ``D = ||p - mu_xi||`` [m] at which ``u = 0`` becomes feasible at rest.
 

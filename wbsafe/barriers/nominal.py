@@ -62,3 +62,9 @@ class NominalBarrier(Barrier):
     def effective_radius(self, d_s: float, belief: Belief) -> float:
         """``d_s + margin`` [m]: ``u = 0`` is feasible at rest iff ``||delta|| >= d``."""
         return float(d_s) + self.margin
+
+    def effective_radii(self, d_s: FloatArray, covs: FloatArray) -> FloatArray:
+        """:meth:`effective_radius` of a stack of beliefs."""
+        if type(self).effective_radius is not NominalBarrier.effective_radius:
+            return super().effective_radii(d_s, covs)  # a subclass with its own radius (dr-radius)
+        return np.asarray(d_s, dtype=float) + self.margin

@@ -358,7 +358,7 @@ def _true_distances(truth: GroundTruthDistance, q: FloatArray, kin: KinematicSta
     spheres = np.array([j for j, h in enumerate(halves) if h is None], dtype=np.int64)
     if len(spheres):
         Ps, Rs = P[spheres], radii[spheres]
-        d = truth.distances(q, Ps, Rs, kin.obstacle_pairs(Ps, Rs)).min(axis=1)
+        d = truth.link_minimum(q, Ps, Rs, kin.obstacle_pairs(Ps, Rs))
     bars = [StaticCapsule(P[j] - h, P[j] + h, radii[j]) for j, h in enumerate(halves) if h is not None]
     if bars:
         d = np.minimum(d, truth.shape_distances(q, kin, bars, np.ones(len(d), dtype=bool)).min(axis=1))
@@ -594,9 +594,9 @@ def run_trial(
         if not done:
             # ---- sensing and estimation
             obstacles, idx, meas[k] = perception.observe(k, P, V, kin)
-            for ob, j in zip(obstacles, idx, strict=True):
-                est[k, j] = ob.position
-                radius_k[j] = barrier.effective_radius(radii[j], ob.belief)
+            if idx:
+                est[k, idx] = [ob.position for ob in obstacles]
+                radius_k[idx] = barrier.effective_radii(radii[idx], np.array([ob.belief.cov for ob in obstacles]))
             if idx:
                 eff[k] = float(np.mean(radius_k[idx]))
 

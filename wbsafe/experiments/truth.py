@@ -90,6 +90,48 @@ class GroundTruthDistance:
         return D
 
 
+    def link_minimum(self, q: FloatArray, centres: FloatArray, radii: FloatArray, pairs: Any) -> FloatArray:
+        """(L,) per link the smallest of :meth:`distances` over the spheres, equal to
+        ``distances(...).min(axis=1)``, with fewer Coal queries: per link the spheres are
+        visited nearest capsule bound first, and one whose capsule bound is not below the
+        link's best so far is skipped (its value is at least that bound)."""
+        coal, robot = self._coal, self.robot
+        L, m = len(robot.capsules), len(radii)
+        D = np.full((L, m), np.inf)
+        D[pairs.capsule, pairs.obstacle] = pairs.distance
+        best_link = D.min(axis=1) if m else np.full(L, np.inf)
+        links = np.nonzero(best_link < self.bound_distance)[0]
+        if not len(links):
+            return best_link
+        pin.updateGeometryPlacements(robot.model, robot.data, robot.collision_model, robot.collision_data, q)
+        oMg = robot.collision_data.oMg
+        T2: dict[int, Any] = {}
+        spheres: dict[int, Any] = {}
+        for k in links.tolist():
+            row = D[k]
+            best = np.inf
+            placed = [(gi, g, hull, coal.Transform3s(oMg[gi].rotation, oMg[gi].translation))
+                      for gi, g, hull in self.geoms[k]]
+            for j in np.argsort(row, kind="stable").tolist():
+                bound = row[j]
+                if bound >= self.bound_distance:
+                    best = min(best, bound)  # recorded as the capsule bound, as distances() does
+                    break
+                if bound >= best:
+                    break  # this sphere and every farther one cannot lower the link's minimum
+                if j not in T2:
+                    T2[j] = coal.Transform3s(self._eye, centres[j])
+                    spheres[j] = coal.Sphere(float(radii[j]))
+                d_link = np.inf
+                for _gi, g, hull, T1 in placed:
+                    d = self._distance(hull, T1, spheres[j], T2[j]) if hull is not None else -np.inf
+                    if d < self.exact_distance:
+                        d = self._distance(g, T1, spheres[j], T2[j])
+                    d_link = min(d_link, d)
+                best = min(best, d_link)
+            best_link[k] = best
+        return best_link
+
     def shape_distances(self, q: FloatArray, kin: KinematicState, shapes: Sequence[Any],
                         use: NDArray[np.bool_]) -> FloatArray:
         """(L, S) distances at ``q`` between the links (rows of ``robot.capsules`` where
