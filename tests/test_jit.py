@@ -49,6 +49,7 @@ def test_stamps_skip_a_second_precompile(panda: wbsafe.Robot, monkeypatch: pytes
     assert jit.precompile(panda, ["drcbf-tight"], workers=1) is False
     assert time.perf_counter() - t < 0.5  # a stat of the sources, no filter built
     assert jit.precompile(panda, ["none"]) is False  # the unfiltered run needs no kernels
+    assert jit.start_child() is False  # the solver kernels are stamped: no child to start
     # another numba cache folder is another cache: the stamps no longer apply
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
     assert not jit.kernels_cached(["drcbf-tight"])
@@ -58,7 +59,10 @@ def test_two_processes(panda: wbsafe.Robot, monkeypatch: pytest.MonkeyPatch, tmp
     """The child process road: it loads (here: from the warm numba cache) the solver kernels
     while this process assembles the rows; the filter then steps as before."""
     monkeypatch.setenv("WBSAFE_CACHE_DIR", str(tmp_path))
+    assert jit.start_child(workers=1) is False  # one process: nothing to start
+    assert jit.start_child() is True and jit.start_child() is True  # started once, then running
     assert jit.precompile(panda, ["fixed-margin"], workers=2) is True
+    assert jit._child is None  # waited for and released
     assert jit.kernels_cached(["fixed-margin"])
     sf = wbsafe.SafetyFilter(panda, method="fixed-margin")
     res = sf.solve(panda.home, np.zeros(panda.nv), [])

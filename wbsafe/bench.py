@@ -390,6 +390,9 @@ def format_table(report: dict[str, Any]) -> str:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    from wbsafe.jit import start_child
+
+    start_child()
     robots = [s for s in args.robots.split(",") if s]
     counts = [int(s) for s in args.obstacles.split(",") if s]
     methods = [s for s in args.methods.split(",") if s]

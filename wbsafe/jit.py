@@ -7,9 +7,9 @@ fraction of a second; the first process on a machine compiles them, which takes 
 child process compiles the solver kernels (the SQP of the cone methods, the dual QP of the
 linear ones, the slack QP and the relaxed step) from their signatures
 (:func:`solver_signatures`), while this
-process compiles the geometry and barrier kernels by assembling one problem per method.
-This process then waits for the child, and :meth:`SafetyFilter.warmup` loads what the child
-cached and compiles what is left (every path of a step).
+process compiles the geometry and barrier kernels by assembling one problem per method,
+then the first solve (loading the SQP the child has cached), and waits for the child.
+:func:`start_child` starts the child early (the commands call it first).
 
 A stamp per method in the wbsafe cache folder (``wbsafe.fit_cache.cache_dir()/kernels``)
 records a finished compilation, keyed by the numba and Python versions, the host CPU, the numba cache
@@ -18,7 +18,8 @@ things numba's own cache is keyed by, so the stamp says "cached" only when numba
 load the kernels. With every stamp present, :func:`precompile` returns at once.
 
 The wbsafe commands that step filters (``run``, ``sweep``, ``tune``, ``bench``) call it
-first; a program of your own may call it, or simply call ``SafetyFilter.warmup()``.
+first; a program of your own may call it, then ``SafetyFilter.warmup()`` before a
+real-time loop (which compiles, in one process, whatever the loop's paths still need).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from wbsafe.robot import Robot
 
-__all__ = ["compile_solver_kernels", "kernels_cached", "precompile", "solver_signatures"]
+__all__ = ["compile_solver_kernels", "kernels_cached", "precompile", "solver_signatures", "start_child"]
 
 
 @functools.cache
@@ -110,11 +111,38 @@ def kernels_cached(methods: Sequence[str] = ("drcbf-tight",)) -> bool:
     return all(_stamp_path(m).exists() for m in methods)
 
 
+_child: subprocess.Popen[bytes] | None = None
+
+
+def _processes(workers: int | None) -> int:
+    return workers if workers is not None else (2 if (os.cpu_count() or 1) >= 2 else 1)
+
+
+def start_child(workers: int | None = None) -> bool:
+    """Start the child process of :func:`precompile` now, unless the solver kernels are
+    stamped as cached or one process is all there is: a command calls this first, so the
+    child compiles while the command loads its scenario and robot. Returns whether a child
+    runs."""
+    global _child
+    if _child is not None and _child.poll() is None:
+        return True
+    if _processes(workers) < 2 or _stamp_path("solvers").exists():
+        return False
+    code = f"from wbsafe.jit import compile_solver_kernels as c; c({list(_CHILD_KERNELS)!r})"
+    try:
+        _child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL)
+    except OSError:
+        _child = None  # no room to spawn: precompile does all of it here
+    return _child is not None
+
+
 def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-tight",), *,
                workers: int | None = None, force: bool = False,
                progress: Callable[[str], None] | None = None) -> bool:
-    """Compile every kernel a filter on ``robot`` with any of ``methods`` runs, unless a stamp
-    says they are cached (module docstring).
+    """Compile the kernels a filter on ``robot`` with any of ``methods`` runs on sphere
+    obstacles, unless a stamp says they are cached (module docstring). The kernels of
+    rarer paths (capsule obstacles, static solids, user constraints) compile on first use,
+    once per machine like the rest.
 
     Args:
         robot: a :class:`~wbsafe.Robot` or a name for :meth:`Robot.load`; the kernels' types
@@ -122,7 +150,7 @@ def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-ti
         methods: the barrier methods to compile (each has its own row kernel).
         workers: processes to use, this one included (default: 2 when the machine has two
             cores or more, else 1).
-        force: compile (or load) even when the stamp is present.
+        force: compile (or load) even when the stamps are present.
         progress: called with one line of text when compilation starts and ends (for
             example ``print``); silent by default.
 
@@ -130,6 +158,7 @@ def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-ti
         True when it compiled (or loaded) kernels, False when every method's stamp was present
         (``"none"``, the unfiltered run, needs none).
     """
+    global _child
     from wbsafe.scenario import UNFILTERED
 
     todo = [m for m in dict.fromkeys(methods) if m != UNFILTERED]
@@ -143,43 +172,33 @@ def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-ti
     from wbsafe.filter import Obstacle, SafetyFilter
     from wbsafe.robot import Robot
 
-    n_proc = workers if workers is not None else (2 if (os.cpu_count() or 1) >= 2 else 1)
-    solvers_done = _stamp_path("solvers").exists() and not force
+    n_proc = _processes(workers)
     t0 = time.perf_counter()
     if progress is not None:
         progress(f"compiling the filter's kernels (once per machine; {n_proc} process{'es' if n_proc > 1 else ''})")
-    child = None
-    if n_proc > 1 and not solvers_done:
-        code = f"from wbsafe.jit import compile_solver_kernels as c; c({list(_CHILD_KERNELS)!r})"
-        try:
-            child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL)
-        except OSError:
-            child = None  # no room to spawn: all of it here
+    child = _child if n_proc > 1 and start_child(workers) else None
+    solvers_done = child is None and _stamp_path("solvers").exists() and not force
     try:
-        if child is None:
-            compile_solver_kernels(_CHILD_KERNELS + _PARENT_KERNELS)
+        if child is None and not solvers_done:
+            compile_solver_kernels(_CHILD_KERNELS)
         rob = robot if isinstance(robot, Robot) else Robot.load(robot)
-        filters = [SafetyFilter(rob, method=m) for m in todo]
         q = np.array(rob.home, dtype=float)
         hand = rob.frame_placement(q).translation
         cov = np.diag([1e-4] * 3 + [1e-3] * 3)
         near = Obstacle(np.r_[hand + np.array([0.2, 0.0, 0.0]), -0.3, 0.0, 0.0], cov, 0.05)
-        arm = Obstacle(np.r_[hand + np.array([0.0, 0.2, 0.0]), 0.0, 0.3, 0.0], cov, 0.04,
-                       half_segment=np.array([0.0, 0.0, 0.1]))  # a capsule obstacle's stand-ins
-        for sf in filters:  # the geometry and each method's rows, while the child compiles the solvers
-            fp = sf.build(q, np.zeros(rob.nv), [near, arm])
+        for m in todo:  # the geometry and each method's rows, while the child compiles the solvers
+            fp = SafetyFilter(rob, method=m).build(q, np.zeros(rob.nv), [near])
         p = fp.pairs  # the softened rows of a relaxed step
         nominal_rows(p.p, p.J, p.obstacle, p.d_s, fp.means, fp.covs, 10.0, 0.05, 1.2)
         rob.kinematics(q).obstacle_pairs(near.mean[None, :3], np.array([near.radius]))  # a trial's truth
         compile_solver_kernels(_PARENT_KERNELS)
         if child is not None and child.wait() != 0:
             compile_solver_kernels(_CHILD_KERNELS)  # the child failed: compile here
-        for sf in filters:
-            sf.warmup()
     finally:
         if child is not None and child.poll() is None:
             child.kill()
             child.wait()
+        _child = None
     try:
         for m in [*todo, "solvers"]:
             _stamp_path(m).parent.mkdir(parents=True, exist_ok=True)

@@ -73,6 +73,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
             sc = load_scenario(name, check_reach=False)
             print(f"{name:18s} {sc.description}")
         return 0
+    from wbsafe.jit import start_child
+
+    start_child()  # a first run compiles in a second process while this one loads the scenario
     overrides: dict[str, Any] = dict(parse_override(s) for s in args.set)
     unset: list[str] = list(args.unset)
     if args.time_limit is not None or args.max_steps is not None:

@@ -46,8 +46,10 @@ def _params(items: list[str]) -> dict[str, tuple[Any, ...]]:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from wbsafe.experiments.summary import plot_effective_radius, write_summary
+    from wbsafe.jit import start_child
     from wbsafe.scenario import load_scenario, parse_override
 
+    start_child()
     spec = SweepSpec(
         scenario=args.scenario,
         methods=tuple(m.strip() for m in args.methods.split(",") if m.strip()),

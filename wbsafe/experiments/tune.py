@@ -244,7 +244,10 @@ def _plot(path: Path, scenario: str, choices: list[MethodChoice], table: list[di
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
+    from wbsafe.jit import start_child
     from wbsafe.scenario import parse_override
+
+    start_child()
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
