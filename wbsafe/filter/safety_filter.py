@@ -67,7 +67,7 @@ from wbsafe.filter.constraints import Constraint, EnvironmentConstraint, check_r
 from wbsafe.filter.obstacle import Obstacle
 from wbsafe.filter.policy import BLEND_STEPS, RELAX_MARGIN, InfeasibilityPolicy, PolicyAnswer
 from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus, _filter_problem, _StepArrays
-from wbsafe.geometry import capsule_endpoints, stand_in_table
+from wbsafe.geometry import capsule_endpoints, joint_kinematics, stand_in_table
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, SolverBackend, make_solver
 from wbsafe.solvers.cutting_planes import _COLD, CuttingPlaneBackend
@@ -248,6 +248,9 @@ class SafetyFilter:
         self.policy = policy
         self._weights = self._check_weights(weights)
         self._identity = np.eye(robot.nv)
+        self._q_shape, self._v_shape = (robot.nq,), (robot.nv,)
+        fk = robot._fk_tables
+        self._fk_args = None if fk is None else (*fk, robot._fk_idx_v, robot.nv)
         self._identity.flags.writeable = False  # shared by every step's FilterProblem
         self._no_extra_G, self._no_extra_h = np.zeros((0, robot.nv)), np.zeros(0)
         self._any_link: dict[int, NDArray[np.int64]] = {}
@@ -438,21 +441,27 @@ class SafetyFilter:
         robot = self.robot
         qv = np.asarray(q, dtype=float)
         un = np.asarray(u_nom, dtype=float)
-        if qv.shape != (robot.nq,):
+        if qv.shape != self._q_shape:
             robot.check_q(qv)  # raises its ShapeError
-        if un.shape != (robot.nv,):
-            raise ShapeError(f"u_nom must have shape ({robot.nv},), got {un.shape}")
+        if un.shape != self._v_shape:
+            raise ShapeError(f"u_nom must have shape {self._v_shape}, got {un.shape}")
         nominal_valid = True
         nonfinite = _nonfinite_flags(qv, un)  # both checks in one compiled call
         if nonfinite & 1:
             robot.check_q(qv)  # raises its NonFiniteError
         if nonfinite & 2:  # documented: a non-finite nominal command is replaced by zeros
             nominal_valid = False
-            un = np.zeros(robot.nv)
-        for i, ob in enumerate(obstacles):
-            if not isinstance(ob, Obstacle):
+            un = np.zeros(self._v_shape)
+        capsules = []
+        for i, ob in enumerate(obstacles):  # one pass: the type check and the capsule obstacles
+            if type(ob) is not Obstacle and not isinstance(ob, Obstacle):
                 raise ParameterError(f"obstacles[{i}] must be a wbsafe.Obstacle, got {type(ob).__name__}")
-        J_world, oMi = KinematicState.joints_compiled(robot, qv)  # qv is checked already
+            if ob.half_segment is not None:
+                capsules.append(i)
+        if self._fk_args is not None:  # the compiled kinematics (KinematicState.joints_compiled)
+            oMi, J_world = joint_kinematics(qv, *self._fk_args)
+        else:
+            J_world, oMi = KinematicState.joints_compiled(robot, qv)  # qv is checked already
         t1 = time.perf_counter()
         if obstacles:
             means = np.array([ob.mean for ob in obstacles])
@@ -462,7 +471,6 @@ class SafetyFilter:
                 covs *= np.array([ob.belief.calibration for ob in obstacles])[:, None, None]
         else:
             means, covs, radii = np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros(0)
-        capsules = [i for i, ob in enumerate(obstacles) if ob.half_segment is not None] if obstacles else []
         if capsules:  # each capsule obstacle becomes one stand-in sphere per link
             means, covs, radii, owner, part_of = self._capsule_stand_ins(oMi, obstacles, capsules, means, covs, radii)
         else:
@@ -483,7 +491,7 @@ class SafetyFilter:
         if len(jj):
             rows = self.barrier.row_arrays(p, J, jj, d_s, means, covs)
         else:
-            e = ConstraintBatch.empty(robot.nv)
+            e = ConstraintBatch.empty(self._v_shape[0])
             rows = (e.A, e.b, e.c, e.d, False)
         if self._weights is None:
             # fresh arrays into the kernels: numba compiles a variant per read-only input,
