@@ -222,6 +222,7 @@ class Robot:
     ) -> None:
         self.name = name
         self.model = model
+        self._nq, self._nv = int(model.nq), int(model.nv)  # read on every step: no Pinocchio call
         self.data = model.createData()
         self.collision_model = collision_model
         self.collision_data = pin.GeometryData(collision_model)
@@ -361,12 +362,12 @@ class Robot:
     @property
     def nq(self) -> int:
         """Size of the configuration vector."""
-        return int(self.model.nq)
+        return self._nq
 
     @property
     def nv(self) -> int:
         """Size of the velocity vector (= number of controls ``u``)."""
-        return int(self.model.nv)
+        return self._nv
 
     @property
     def frame_names(self) -> list[str]:

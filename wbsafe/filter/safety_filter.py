@@ -67,7 +67,7 @@ from wbsafe.filter.constraints import Constraint, EnvironmentConstraint, check_r
 from wbsafe.filter.obstacle import Obstacle
 from wbsafe.filter.policy import BLEND_STEPS, RELAX_MARGIN, InfeasibilityPolicy, PolicyAnswer
 from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus, _filter_problem, _StepArrays
-from wbsafe.geometry import capsule_endpoints, joint_kinematics, stand_in_table
+from wbsafe.geometry import capsule_endpoints, stand_in_table
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, SolverBackend, make_solver
 from wbsafe.solvers.cutting_planes import _COLD, CuttingPlaneBackend
@@ -249,8 +249,6 @@ class SafetyFilter:
         self._weights = self._check_weights(weights)
         self._identity = np.eye(robot.nv)
         self._q_shape, self._v_shape = (robot.nq,), (robot.nv,)
-        fk = robot._fk_tables
-        self._fk_args = None if fk is None else (*fk, robot._fk_idx_v, robot.nv)
         self._identity.flags.writeable = False  # shared by every step's FilterProblem
         self._no_extra_G, self._no_extra_h = np.zeros((0, robot.nv)), np.zeros(0)
         self._any_link: dict[int, NDArray[np.int64]] = {}
@@ -458,10 +456,7 @@ class SafetyFilter:
                 raise ParameterError(f"obstacles[{i}] must be a wbsafe.Obstacle, got {type(ob).__name__}")
             if ob.half_segment is not None:
                 capsules.append(i)
-        if self._fk_args is not None:  # the compiled kinematics (KinematicState.joints_compiled)
-            oMi, J_world = joint_kinematics(qv, *self._fk_args)
-        else:
-            J_world, oMi = KinematicState.joints_compiled(robot, qv)  # qv is checked already
+        J_world, oMi = KinematicState.joints_compiled(robot, qv)  # qv is checked already
         t1 = time.perf_counter()
         if obstacles:
             means = np.array([ob.mean for ob in obstacles])
