@@ -1311,5 +1311,11 @@ def test_warm_start_saves_rounds_and_keeps_the_answer(ur3: Robot) -> None:
     assert len(rounds[True]) > 50
     assert worst < 1e-8
     assert np.mean(rounds[True]) < np.mean(rounds[False]) - 0.3
+    # a command changed in place by the caller is only a start: NaN starts cold
+    i = next(i for i, s in enumerate(sc.obstacles) if cold.solve(sc.q_ref[i], sc.qdot_ref[i], s).solver == "cuts")
+    warm.solve(sc.q_ref[i], sc.qdot_ref[i], sc.obstacles[i]).u[:] = np.nan
+    a, b = warm.solve(sc.q_ref[i], sc.qdot_ref[i], sc.obstacles[i]), cold.solve(sc.q_ref[i], sc.qdot_ref[i],
+                                                                                  sc.obstacles[i])
+    assert (a.solver, a.iterations) == (b.solver, b.iterations) and np.array_equal(a.u, b.u)
     warm.warmup()
     assert warm._warm_x.shape == (0,)

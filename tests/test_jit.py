@@ -67,3 +67,22 @@ def test_two_processes(panda: wbsafe.Robot, monkeypatch: pytest.MonkeyPatch, tmp
     sf = wbsafe.SafetyFilter(panda, method="fixed-margin")
     res = sf.solve(panda.home, np.zeros(panda.nv), [])
     assert res.solver == "passthrough" and np.all(res.u == 0.0)
+
+
+def test_no_child_left_behind(panda: wbsafe.Robot, monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    """A child started at a command's entry is stopped when nothing needs it: an unfiltered
+    run, a one-process precompile (which compiles here), numba's JIT disabled."""
+    monkeypatch.setenv("WBSAFE_CACHE_DIR", str(tmp_path))
+    assert jit.start_child() is True
+    child = jit._child
+    assert jit.precompile(panda, ["none"]) is False
+    assert jit._child is None and child is not None and child.poll() is not None
+    assert jit.start_child() is True
+    child = jit._child
+    assert jit.precompile(panda, ["nominal"], workers=1) is True  # compiled (loaded) here
+    assert jit._child is None and child is not None and child.poll() is not None
+    import numba
+
+    monkeypatch.setattr(numba.config, "DISABLE_JIT", 1)
+    monkeypatch.setenv("WBSAFE_CACHE_DIR", str(tmp_path / "other"))
+    assert jit.start_child() is False and jit.precompile(panda, ["drcbf-tight"]) is False

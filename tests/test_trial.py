@@ -169,6 +169,36 @@ def test_ground_truth_link_minimum_equals_the_full_matrix(ur3: Robot) -> None:
         np.testing.assert_array_equal(got, full.min(axis=1) if m else np.full(len(ur3.capsules), np.inf))
 
 
+
+def test_ground_truth_link_minimum_prunes_only_links_their_capsule_contains(ur3: Robot) -> None:
+    """A spec's capsule override need not contain the link's geometry: its capsule distance
+    is then no bound, and no sphere of that link is skipped (the minimum stays the full
+    matrix's; pruning it anyway would not)."""
+    from wbsafe.robot_spec import CapsuleOverride
+
+    k = 2
+    c = ur3.capsules[k]
+    thin = Robot.from_urdf(ur3.urdf_path, package_dirs=ur3.package_dirs, home=ur3.home,
+                           capsule_overrides={c.link: CapsuleOverride(a=tuple(c.a), b=tuple(c.b),
+                                                                      radius=0.3 * c.radius)})
+    gt = GroundTruthDistance(thin)
+    assert not gt.contained[k] and gt.contained.sum() == len(thin.capsules) - 1
+    rng = np.random.default_rng(7)
+    differs = 0
+    for _ in range(60):
+        q = thin.random_configuration(rng)
+        kin = thin.kinematics(q)
+        C = 0.5 * (kin.a[k] + kin.b[k]) + rng.normal(scale=0.1, size=(7, 3))
+        R = rng.uniform(0.03, 0.1, 7)
+        pairs = kin.obstacle_pairs(C, R)
+        full = gt.distances(q, C, R, pairs).min(axis=1)
+        np.testing.assert_array_equal(gt.link_minimum(q, C, R, pairs), full)
+        gt.contained[k] = True  # pruned as if the capsule were a bound
+        differs += int(not np.array_equal(gt.link_minimum(q, C, R, pairs), full))
+        gt.contained[k] = False
+    assert differs > 0
+
+
 def test_bad_arguments(crossing: Scenario) -> None:
     from wbsafe.exceptions import ParameterError
 

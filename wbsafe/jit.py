@@ -24,6 +24,7 @@ real-time loop (which compiles, in one process, whatever the loop's paths still 
 
 from __future__ import annotations
 
+import atexit
 import functools
 import hashlib
 import os
@@ -93,22 +94,24 @@ def _stamp_key() -> str:
     h.update(f"{numba.__version__} {sys.version} {platform.machine()} {llvm.get_host_cpu_name()}".encode())
     h.update(os.environ.get("NUMBA_CACHE_DIR", "").encode())
     root = Path(__file__).resolve().parent
+    h.update(str(root).encode())  # another install is another cache (numba keys by source path)
     for path in sorted(root.rglob("*.py")):
         st = path.stat()
         h.update(f"{path.relative_to(root)} {st.st_size} {st.st_mtime_ns}".encode())
     return h.hexdigest()[:24]
 
 
-def _stamp_path(method: str) -> Path:
+def _stamp_path(method: str, key: str | None = None) -> Path:
     from wbsafe.fit_cache import cache_dir
 
-    return cache_dir() / "kernels" / f"{_stamp_key()}-{method}.done"
+    return cache_dir() / "kernels" / f"{_stamp_key() if key is None else key}-{method}.done"
 
 
 def kernels_cached(methods: Sequence[str] = ("drcbf-tight",)) -> bool:
     """Whether a finished :func:`precompile` is recorded for every one of ``methods``, for
     these sources, this numba and this machine."""
-    return all(_stamp_path(m).exists() for m in methods)
+    key = _stamp_key()
+    return all(_stamp_path(m, key).exists() for m in methods)
 
 
 _child: subprocess.Popen[bytes] | None = None
@@ -118,22 +121,40 @@ def _processes(workers: int | None) -> int:
     return workers if workers is not None else (2 if (os.cpu_count() or 1) >= 2 else 1)
 
 
-def start_child(workers: int | None = None) -> bool:
-    """Start the child process of :func:`precompile` now, unless the solver kernels are
-    stamped as cached or one process is all there is: a command calls this first, so the
-    child compiles while the command loads its scenario and robot. Returns whether a child
-    runs."""
+def _jit_disabled() -> bool:
+    import numba
+
+    return bool(getattr(numba.config, "DISABLE_JIT", 0))
+
+
+def _stop_child() -> None:
+    """Stop the child process, if one runs (at exit, or when it is not needed)."""
     global _child
     if _child is not None and _child.poll() is None:
+        _child.kill()
+        _child.wait()
+    _child = None
+
+
+def start_child(workers: int | None = None) -> bool:
+    """Start the child process of :func:`precompile` now, unless the solver kernels are
+    stamped as cached, one process is all there is, or numba's JIT is disabled: a command
+    calls this first, so the child compiles while the command loads its scenario and robot.
+    A child left running when the program exits is stopped. Returns whether a child was
+    started (it may have finished since)."""
+    global _child
+    if _child is not None:
         return True
-    if _processes(workers) < 2 or _stamp_path("solvers").exists():
+    if _processes(workers) < 2 or _jit_disabled() or _stamp_path("solvers").exists():
         return False
     code = f"from wbsafe.jit import compile_solver_kernels as c; c({list(_CHILD_KERNELS)!r})"
     try:
         _child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL)
     except OSError:
         _child = None  # no room to spawn: precompile does all of it here
-    return _child is not None
+        return False
+    atexit.register(_stop_child)
+    return True
 
 
 def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-tight",), *,
@@ -158,13 +179,14 @@ def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-ti
         True when it compiled (or loaded) kernels, False when every method's stamp was present
         (``"none"``, the unfiltered run, needs none).
     """
-    global _child
     from wbsafe.scenario import UNFILTERED
 
+    key = _stamp_key()
     todo = [m for m in dict.fromkeys(methods) if m != UNFILTERED]
     if not force:
-        todo = [m for m in todo if not _stamp_path(m).exists()]
-    if not todo:
+        todo = [m for m in todo if not _stamp_path(m, key).exists()]
+    if not todo or _jit_disabled():  # nothing to compile (numba runs the Python functions when disabled)
+        _stop_child()
         return False
     import numpy as np
 
@@ -176,8 +198,10 @@ def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-ti
     t0 = time.perf_counter()
     if progress is not None:
         progress(f"compiling the filter's kernels (once per machine; {n_proc} process{'es' if n_proc > 1 else ''})")
+    if n_proc < 2:
+        _stop_child()
     child = _child if n_proc > 1 and start_child(workers) else None
-    solvers_done = child is None and _stamp_path("solvers").exists() and not force
+    solvers_done = child is None and _stamp_path("solvers", key).exists() and not force
     try:
         if child is None and not solvers_done:
             compile_solver_kernels(_CHILD_KERNELS)
@@ -195,14 +219,11 @@ def precompile(robot: Robot | str = "panda", methods: Sequence[str] = ("drcbf-ti
         if child is not None and child.wait() != 0:
             compile_solver_kernels(_CHILD_KERNELS)  # the child failed: compile here
     finally:
-        if child is not None and child.poll() is None:
-            child.kill()
-            child.wait()
-        _child = None
+        _stop_child()
     try:
         for m in [*todo, "solvers"]:
-            _stamp_path(m).parent.mkdir(parents=True, exist_ok=True)
-            _stamp_path(m).touch()
+            _stamp_path(m, key).parent.mkdir(parents=True, exist_ok=True)
+            _stamp_path(m, key).touch()
     except OSError:
         pass  # an unwritable cache folder: the kernels are compiled, only the stamps are lost
     if progress is not None:

@@ -52,6 +52,10 @@ class GroundTruthDistance:
         self.bound_distance = max(float(bound_distance), self.exact_distance)
         #: per capsule row: [(geometry index, geometry, hull or None)]
         self.geoms = _link_geometries(robot)
+        #: per capsule row: the capsule contains the link's collision geometry (its hull points),
+        #: so the capsule distance bounds the link's from below (False: a spec's override
+        #: that does not; :meth:`link_minimum` then skips no sphere of that link)
+        self.contained = np.array([_contains(f) for f in robot.capsule_fits], dtype=bool)
         self._req = coal.DistanceRequest()
         self._res = coal.DistanceResult()
         self._eye = np.eye(3)
@@ -94,7 +98,8 @@ class GroundTruthDistance:
         """(L,) per link the smallest of :meth:`distances` over the spheres, equal to
         ``distances(...).min(axis=1)``, with fewer Coal queries: per link the spheres are
         visited nearest capsule bound first, and one whose capsule bound is not below the
-        link's best so far is skipped (its value is at least that bound)."""
+        link's best so far is skipped (its value is at least that bound, when the capsule
+        contains the link's geometry: :attr:`contained`)."""
         coal, robot = self._coal, self.robot
         L, m = len(robot.capsules), len(radii)
         D = np.full((L, m), np.inf)
@@ -117,7 +122,7 @@ class GroundTruthDistance:
                 if bound >= self.bound_distance:
                     best = min(best, bound)  # recorded as the capsule bound, as distances() does
                     break
-                if bound >= best:
+                if bound >= best and self.contained[k]:
                     break  # this sphere and every farther one cannot lower the link's minimum
                 if j not in T2:
                     T2[j] = coal.Transform3s(self._eye, centres[j])
@@ -205,6 +210,20 @@ def _link_geometries(robot: Robot) -> list[list[tuple[int, Any, Any]]]:
         geoms[k].append((gi, g, hull))
     _GEOMETRY_CACHE[robot] = geoms
     return geoms
+
+
+def _contains(fit: Any) -> bool:
+    """Whether the capsule of a :class:`~wbsafe.robot.CapsuleFit` contains its link's hull
+    points (to 1e-9 m): true of every fitted capsule, not necessarily of an override."""
+    pts = np.asarray(fit.hull_points, dtype=float).reshape(-1, 3)
+    if not len(pts):
+        return True
+    c = fit.capsule
+    a, b = np.asarray(c.a, dtype=float), np.asarray(c.b, dtype=float)
+    ab = b - a
+    t = np.clip((pts - a) @ ab / max(float(ab @ ab), 1e-300), 0.0, 1.0)
+    d = np.linalg.norm(pts - (a + t[:, None] * ab), axis=1)
+    return bool(d.max() <= c.radius + 1e-9)
 
 
 def _convex_hull(g: Any) -> Any:

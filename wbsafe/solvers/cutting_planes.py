@@ -222,8 +222,8 @@ def sqp_socp(
     """The SQP rounds of the module docstring in one compiled call (the cone problem of
     :class:`~wbsafe.solvers.base.ConicProblem` as arrays, C-contiguous).
 
-    ``x0`` (n,) is the start (clipped to the box), or empty: the box-clipped unconstrained
-    minimum. The problem is strictly convex, so the start changes the answer only within
+    ``x0`` (n,) is the start (clipped to the box); empty or not finite: the box-clipped
+    unconstrained minimum. The problem is strictly convex, so the start changes the answer only within
     the stopping tolerances (a start near the answer saves rounds).
 
     Returns ``(outcome, x, rounds, qp_status)``: ``outcome`` is ``SQP_CONVERGED`` (``x``
@@ -242,7 +242,10 @@ def sqp_socp(
     copy_rows(G_qp, 0, G)
     h_qp = np.empty(r0 + k)
     copy_1d(h_qp, 0, h)
-    x = _spd_solve(P, -q) if x0.shape[0] != n else x0.copy()
+    warm = x0.shape[0] == n
+    for j in range(n if warm else 0):
+        warm = warm and np.isfinite(x0[j])
+    x = x0.copy() if warm else _spd_solve(P, -q)
     for j in range(n):
         x[j] = min(max(x[j], lb[j]), ub[j])
     lam = np.zeros(k)
