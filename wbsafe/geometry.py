@@ -538,7 +538,7 @@ def obstacle_pair_arrays(
     return kk, jj, dist, p, n, d_s, r_link, point_jacobians(p, kk, J_world, support)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def self_pair_arrays(
     a: FloatArray, b: FloatArray, radius: FloatArray, pairs: IntArray, reach: FloatArray, max_distance: float,
     J_world: FloatArray, support: FloatArray,
