@@ -1319,3 +1319,37 @@ def test_warm_start_saves_rounds_and_keeps_the_answer(ur3: Robot) -> None:
     assert (a.solver, a.iterations) == (b.solver, b.iterations) and np.array_equal(a.u, b.u)
     warm.warmup()
     assert warm._warm_x.shape == (0,)
+
+
+def test_slack_qp_in_u_alone_equals_the_slack_variables_form(ur3: Robot) -> None:
+    """The slack QP solved in ``u`` alone on a set of violated rows equals the same QP with
+    a slack variable per soft row (solved whole by the dual QP), on the crowded scene and
+    the sweep, with and without hard rows; hard rows that cannot hold are reported
+    infeasible by both."""
+    from wbsafe.bench import crowded_scene, record_scene
+    from wbsafe.filter._kernels import _relaxed_linear_qp, _slack_subproblem
+    from wbsafe.solvers.dual_qp import INFEASIBLE, SOLVED
+
+    f = SafetyFilter(ur3, blend_steps=0)
+    seen = {SOLVED: 0, INFEASIBLE: 0}
+    for sc in (crowded_scene(ur3, 7, 30), record_scene(ur3, 7, 300)):
+        for i in range(0, len(sc.obstacles), 3):
+            res = f.solve(sc.q_ref[i], sc.qdot_ref[i] + 0.3 * np.sin(i + np.arange(ur3.nv)), sc.obstacles[i])
+            if res.status != FilterStatus.RELAXED:
+                continue
+            fp = res.problem
+            soft = f.relaxation_rows(fp)
+            G = np.ascontiguousarray(np.vstack((-soft.c, fp.linear_G)))
+            h = np.concatenate((soft.d, fp.linear_h))
+            for hard_G, hard_h in ((np.zeros((0, ur3.nv)), np.zeros(0)),
+                                   (G[:1].copy(), h[:1] - 0.5),  # a hard row
+                                   (np.vstack((G[:1], -G[:1])), np.array([-1.0, -1.0]))):  # contradictory
+                args = (fp.problem.P, fp.problem.q, fp.lb, fp.ub, G, h, hard_G, hard_h, 1e4)
+                x, status, _ = _relaxed_linear_qp(*args)
+                ref, ref_status, _ = _slack_subproblem(*args, 1e3 + 10 * np.abs(h).max(),
+                                                       np.arange(len(h), dtype=np.int64))
+                assert status == ref_status
+                seen[status] = seen.get(status, 0) + 1
+                if status == SOLVED:
+                    np.testing.assert_allclose(x, ref, atol=1e-8)
+    assert seen[SOLVED] > 20 and seen[INFEASIBLE] > 5

@@ -60,6 +60,85 @@ def _slack_subproblem(
     return x, status, it
 
 
+@njit(cache=True, inline="always")
+def _slack_by_violated_set(
+    P_u: FloatArray, q_u: FloatArray, lb_u: FloatArray, ub_u: FloatArray, G_rows: FloatArray, h_rows: FloatArray,
+    G_hard: FloatArray, h_hard: FloatArray, rho: float, use: NDArray[np.bool_],
+) -> tuple[FloatArray, bool, int]:
+    """The slack QP of :func:`_relaxed_linear_qp` in ``u`` alone, by an active set ``V`` of
+    violated soft rows (docs/maths.md, "The relaxed step"): with ``t_i = r_i(u) = G_i u -
+    h_i`` for ``i`` in ``V`` and ``r_i(u) <= 0`` for the others, a QP in ``nv`` variables
+    (cost ``1/2 u^T P_u u + q_u^T u + rho sum_V (r_i^2 + r_i)``). Its answer is the slack QP's
+    when every row of ``V`` has ``r_i >= 0`` and every other row's multiplier is at most
+    ``rho``; else the rows that break this change sides and it is solved again (at most 12
+    times). ``use`` (ns,) is the first ``V`` (changed in place). Returns ``(x = [u; t],
+    converged, iterations)``; not converged (a QP that fails or is infeasible, or the
+    limit): the caller solves the problem with slack variables instead."""
+    nv = q_u.shape[0]
+    ns = G_rows.shape[0]
+    nh = G_hard.shape[0]
+    its = 0
+    for _round in range(12):
+        nV = 0
+        for i in range(ns):
+            nV += use[i]
+        P = P_u.copy()
+        q = q_u.copy()
+        m = ns - nV + nh
+        G = np.empty((m, nv))
+        h = np.empty(m)
+        r = 0
+        for i in range(ns):
+            if use[i]:
+                w = rho * (1.0 - 2.0 * h_rows[i])
+                for j in range(nv):
+                    gj = G_rows[i, j]
+                    q[j] += w * gj
+                    for k in range(nv):
+                        P[j, k] += 2.0 * rho * gj * G_rows[i, k]
+            else:
+                for j in range(nv):
+                    G[r, j] = G_rows[i, j]
+                h[r] = h_rows[i]
+                r += 1
+        for i in range(nh):
+            for j in range(nv):
+                G[r, j] = G_hard[i, j]
+            h[r] = h_hard[i]
+            r += 1
+        u, lam, status, it = solve_qp_dual(P, q, lb_u, ub_u, G, h, 0)
+        its += it
+        if status != SOLVED:
+            return np.zeros(nv + ns), False, its
+        changed = False
+        r = 0
+        for i in range(ns):
+            res = -h_rows[i]
+            for j in range(nv):
+                res += G_rows[i, j] * u[j]
+            if use[i]:
+                if res < -1e-9 * (1.0 + abs(h_rows[i])):
+                    use[i] = False  # holds on its own: no slack
+                    changed = True
+            else:
+                if lam[2 * nv + r] > rho * (1.0 + 1e-9):
+                    use[i] = True  # holding it costs more than its slack would
+                    changed = True
+                r += 1
+        if not changed:
+            x = np.zeros(nv + ns)
+            for j in range(nv):
+                x[j] = u[j]
+            for i in range(ns):
+                if use[i]:
+                    res = -h_rows[i]
+                    for j in range(nv):
+                        res += G_rows[i, j] * u[j]
+                    x[nv + i] = max(res, 0.0)
+            return x, True, its
+    return np.zeros(nv + ns), False, its
+
+
 @njit(cache=True)
 def _relaxed_linear_qp(
     P_u: FloatArray, q_u: FloatArray, lb_u: FloatArray, ub_u: FloatArray, G_rows: FloatArray, h_rows: FloatArray,
@@ -72,7 +151,9 @@ def _relaxed_linear_qp(
     Variables ``[u; t]``, one slack per soft row: ``G_i u - t_i <= h_i``, ``0 <= t <= big``;
     cost ``1/2 u^T P_u u + q_u^T u + rho (||t||^2 + sum t)``. Returns ``(x, status, iterations)``.
 
-    Solved on a working set of soft rows (docs/maths.md, "The relaxed step"): first the rows
+    Solved first in ``u`` alone (:func:`_slack_by_violated_set`); if that does not settle
+    it, with slack variables on a working set of soft rows (docs/maths.md, "The relaxed
+    step"): first the rows
     violated at the box-clipped unconstrained minimum, then, while the answer violates a
     row left out (beyond the QP's own tolerance ``1e-12 (1 + |h_i|)``), the problem again
     with those rows added. A row left out holds with ``t_i = 0`` at the answer, so the
@@ -94,7 +175,9 @@ def _relaxed_linear_qp(
         for j in range(nv):
             r += G_rows[i, j] * u0[j]
         use[i] = r > 0.0
-    its = 0
+    x, converged, its = _slack_by_violated_set(P_u, q_u, lb_u, ub_u, G_rows, h_rows, G_hard, h_hard, rho, use.copy())
+    if converged:
+        return x, SOLVED, its
     while True:
         rows = np.nonzero(use)[0]
         xs, status, it = _slack_subproblem(P_u, q_u, lb_u, ub_u, G_rows, h_rows, G_hard, h_hard, rho, big, rows)
