@@ -139,7 +139,7 @@ def _slack_by_violated_set(
     return np.zeros(nv + ns), False, its
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # into _relaxed_step; alone for the policy road
 def _relaxed_linear_qp(
     P_u: FloatArray, q_u: FloatArray, lb_u: FloatArray, ub_u: FloatArray, G_rows: FloatArray, h_rows: FloatArray,
     G_hard: FloatArray, h_hard: FloatArray, rho: float,
@@ -151,14 +151,11 @@ def _relaxed_linear_qp(
     Variables ``[u; t]``, one slack per soft row: ``G_i u - t_i <= h_i``, ``0 <= t <= big``;
     cost ``1/2 u^T P_u u + q_u^T u + rho (||t||^2 + sum t)``. Returns ``(x, status, iterations)``.
 
-    Solved first in ``u`` alone (:func:`_slack_by_violated_set`); if that does not settle
-    it, with slack variables on a working set of soft rows (docs/maths.md, "The relaxed
-    step"): first the rows
-    violated at the box-clipped unconstrained minimum, then, while the answer violates a
-    row left out (beyond the QP's own tolerance ``1e-12 (1 + |h_i|)``), the problem again
-    with those rows added. A row left out holds with ``t_i = 0`` at the answer, so the
-    answer is the full problem's optimum (the problem is strictly convex); each QP has
-    ``nv`` plus the working set's variables instead of ``nv`` plus every soft row.
+    Solved in ``u`` alone on a set of violated soft rows (:func:`_slack_by_violated_set`;
+    docs/maths.md, "The relaxed step"), starting from the rows violated at the box-clipped
+    unconstrained minimum; if that does not settle it (the hard rows cannot hold, or no
+    set settles within its rounds), as the QP in ``[u; t]`` whole, which also reports an
+    infeasible problem.
     """
     nv = q_u.shape[0]
     ns = G_rows.shape[0]
@@ -175,31 +172,12 @@ def _relaxed_linear_qp(
         for j in range(nv):
             r += G_rows[i, j] * u0[j]
         use[i] = r > 0.0
-    x, converged, its = _slack_by_violated_set(P_u, q_u, lb_u, ub_u, G_rows, h_rows, G_hard, h_hard, rho, use.copy())
+    x, converged, its = _slack_by_violated_set(P_u, q_u, lb_u, ub_u, G_rows, h_rows, G_hard, h_hard, rho, use)
     if converged:
         return x, SOLVED, its
-    while True:
-        rows = np.nonzero(use)[0]
-        xs, status, it = _slack_subproblem(P_u, q_u, lb_u, ub_u, G_rows, h_rows, G_hard, h_hard, rho, big, rows)
-        its += it
-        x = np.zeros(nv + ns)
-        for j in range(nv):
-            x[j] = xs[j]
-        for k in range(rows.shape[0]):
-            x[nv + rows[k]] = xs[nv + k]
-        if status != SOLVED:
-            return x, status, its
-        added = False
-        for i in range(ns):
-            if not use[i]:
-                r = -h_rows[i]
-                for j in range(nv):
-                    r += G_rows[i, j] * x[j]
-                if r > 1e-12 * (1.0 + abs(h_rows[i])):
-                    use[i] = True
-                    added = True
-        if not added:
-            return x, status, its
+    xs, status, it = _slack_subproblem(P_u, q_u, lb_u, ub_u, G_rows, h_rows, G_hard, h_hard, rho, big,
+                                       np.arange(ns))
+    return xs, status, its + it
 
 
 @njit(cache=True)
@@ -333,9 +311,9 @@ def _relaxed_step(
                 lo = 0.0
                 hi = 1.0
                 k, m = A.shape[0], A.shape[1]
-                As = np.empty_like(A)
-                bs = np.empty_like(b)
-                cs = np.empty_like(c)
+                As = np.empty((k, m, nv))
+                bs = np.empty((k, m))
+                cs = np.empty((k, nv))
                 ds = np.empty(k)
                 for _ in range(blend_steps):
                     mid = 0.5 * (lo + hi)

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cone_values(
     A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, x: FloatArray, smooth: float = 0.0
 ) -> FloatArray:

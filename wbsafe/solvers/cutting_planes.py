@@ -128,7 +128,10 @@ def _merit(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatA
 def _line_search(P: FloatArray, q: FloatArray, A: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
                  x: FloatArray, step: FloatArray, lam: FloatArray, smooth: float) -> float:
     """Backtracking on the exact penalty ``cost + mu sum max(0, f_i)``, ``mu > max lambda``."""
-    mu = 2.0 * np.max(lam) + 1.0 if lam.shape[0] else 1.0  # every cone may have been pruned
+    lam_max = 0.0  # every cone may have been pruned
+    for i in range(lam.shape[0]):
+        lam_max = max(lam_max, lam[i])
+    mu = 2.0 * lam_max + 1.0
     m0 = _merit(P, q, A, b, c, d, x, mu, smooth)
     t = 1.0
     xt = np.empty(x.shape[0])
