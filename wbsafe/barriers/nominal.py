@@ -64,7 +64,11 @@ class NominalBarrier(Barrier):
         return float(d_s) + self.margin
 
     def effective_radii(self, d_s: FloatArray, covs: FloatArray) -> FloatArray:
-        """:meth:`effective_radius` of a stack of beliefs."""
-        if type(self).effective_radius is not NominalBarrier.effective_radius:
-            return super().effective_radii(d_s, covs)  # a subclass with its own radius (dr-radius)
-        return np.asarray(d_s, dtype=float) + self.margin
+        """:meth:`effective_radius` of a stack of beliefs: ``d_s + margin + kappa sqrt(tr
+        Sigma_xixi)`` with this family's inflation factor (0 here, dr-radius's ``kappa``)."""
+        d = np.asarray(d_s, dtype=float) + self.margin
+        kappa = self._inflation_kappa
+        if kappa == 0.0:
+            return d
+        tr_xx = np.trace(np.asarray(covs, dtype=float).reshape(-1, 6, 6)[:, :3, :3], axis1=1, axis2=2)
+        return d + kappa * np.sqrt(np.maximum(tr_xx, 0.0))

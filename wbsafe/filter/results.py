@@ -71,6 +71,17 @@ class _StepArrays(NamedTuple):
         return {"kinematics": t1 - t0, "geometry": t2 - t1, "assembly": t3 - t2}
 
 
+def _hard_mask(n_self: int, extra_blocks: tuple[tuple[str, int, bool], ...]) -> NDArray[np.bool_]:
+    """(s + e,) over the self rows then the extra rows: True on the rows of the blocks marked
+    hard (the static solids'), which an infeasible step keeps hard."""
+    mask = np.zeros(n_self + sum(n for _name, n, _hard in extra_blocks), dtype=bool)
+    start = n_self
+    for _name, n, hard in extra_blocks:
+        mask[start:start + n] = hard
+        start += n
+    return mask
+
+
 def _filter_problem(st: _StepArrays) -> FilterProblem:
     """The :class:`FilterProblem` of a step's arrays; its objects are built without
     ``__init__`` (right by construction)."""
@@ -157,12 +168,7 @@ class FilterProblem:
     def hard_mask(self) -> NDArray[np.bool_]:
         """(s + e,) the rows of :attr:`linear_G` an infeasible step keeps hard: the static
         solids' (``"environment"``), known exactly; the others may be softened."""
-        mask = np.zeros(len(self.linear_h), dtype=bool)
-        start = len(self.self_h)
-        for _name, n, hard in self.extra_blocks:
-            mask[start:start + n] = hard
-            start += n
-        return mask
+        return _hard_mask(len(self.self_h), self.extra_blocks)
 
     def residuals(self, u: ArrayLike) -> dict[str, FloatArray]:
         """Constraint residuals at ``u`` (each ``<= 0`` where satisfied), by block:

@@ -66,7 +66,7 @@ from wbsafe.filter._kernels import (
 from wbsafe.filter.constraints import Constraint, EnvironmentConstraint, check_rows
 from wbsafe.filter.obstacle import Obstacle
 from wbsafe.filter.policy import BLEND_STEPS, RELAX_MARGIN, InfeasibilityPolicy, PolicyAnswer
-from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus, _filter_problem, _StepArrays
+from wbsafe.filter.results import FilterProblem, FilterResult, FilterStatus, _filter_problem, _hard_mask, _StepArrays
 from wbsafe.geometry import capsule_endpoints, stand_in_table
 from wbsafe.robot import KinematicState, Robot, as_vector
 from wbsafe.solvers import ConicProblem, SolverBackend, make_solver
@@ -638,15 +638,10 @@ class SafetyFilter:
             _, _, c_soft, d_soft = nominal_rows(p, J, jj, d_s, st.means, st.covs, alpha, margin, kappa)
         else:
             c_soft, d_soft = c, d
-        if len(st.extra_h):
-            lin_G, lin_h = np.vstack((st.self_G, st.extra_G)), np.concatenate((st.self_h, st.extra_h))
-            hard = np.zeros(len(lin_h), dtype=bool)
-            start = len(st.self_h)
-            for _name, n, is_hard in st.extra_blocks:
-                hard[start:start + n] = is_hard
-                start += n
-        else:
-            lin_G, lin_h, hard = st.self_G, st.self_h, np.zeros(len(st.self_h), dtype=bool)
+        # the deterministic rows (self, then extra) lead the step's linear block
+        n_lin = len(st.self_h) + len(st.extra_h)
+        lin_G, lin_h = st.G[:n_lin], st.h[:n_lin]
+        hard = _hard_mask(len(st.self_h), st.extra_blocks)
         blend = "blend" in steps and pol.blend_steps > 0 and cone_part
         code, u, share, slack, iters = _relaxed_step(st.P, st.q_cost, st.lb, st.ub, lin_G, lin_h, hard, A, b, c, d,
                                                      c_soft, d_soft, blend, "slack" in steps, pol.blend_steps,
