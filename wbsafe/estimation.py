@@ -321,6 +321,7 @@ class ObstacleTracker:
         if not isinstance(calibration_window, int) or isinstance(calibration_window, bool) or calibration_window < 1:
             raise ParameterError(f"calibration_window must be an integer >= 1; got {calibration_window!r}")
         self._nis_window: collections.deque[float] = collections.deque(maxlen=int(calibration_window))
+        self._calibration: float | None = None  # calibration of the window as it is (None: not computed)
         if predict not in PREDICT_MODES:
             raise ParameterError(f"predict must be one of {list(PREDICT_MODES)}; got {predict!r}")
         if init not in INIT_MODES:
@@ -444,6 +445,7 @@ class ObstacleTracker:
         self._rejections = 0
         self._pending = 0
         self._nis_window.clear()
+        self._calibration = None
         self.last_status = None
         self.last_nis = None
 
@@ -456,12 +458,15 @@ class ObstacleTracker:
         fewer than 5 innovations. Readings the gate rejects count too, with their NIS capped
         at the gate (an over-confident tracker gates true readings: they are evidence). The
         window belongs to the sensor and the model, not the track: a restart keeps it."""
-        n = len(self._nis_window)
-        if n == 0:
-            return 1.0
-        c = sum(self._nis_window) / _chi2_lower(3 * n)
-        # shrink below 1 only on some evidence: one small innovation is not a reason
-        return float(min(max(c, 0.25 if n >= _CALIBRATION_MIN_SHRINK else 1.0), 100.0))
+        if self._calibration is None:  # computed once per change of the window
+            n = len(self._nis_window)
+            if n == 0:
+                self._calibration = 1.0
+            else:
+                c = sum(self._nis_window) / _chi2_lower(3 * n)
+                # shrink below 1 only on some evidence: one small innovation is not a reason
+                self._calibration = float(min(max(c, 0.25 if n >= _CALIBRATION_MIN_SHRINK else 1.0), 100.0))
+        return self._calibration
 
     def _initialise(self, z: NDArray[np.float64], R3: NDArray[np.float64]) -> None:
         """Belief ``N((z, 0), P0)``, or with ``init="prior"`` the prior ``N(0, P0)`` updated
@@ -524,7 +529,7 @@ class ObstacleTracker:
             z = np.asarray(y, dtype=np.float64)
             if z.shape != (3,):
                 raise ShapeError(f"measurement y must have shape (3,) (a position [m]) or be None; got shape {z.shape}")
-            if not np.all(np.isfinite(z)):
+            if not np.isfinite(z).all():
                 # Policy: a non-finite reading is a failed measurement, never filter input.
                 z = None
                 status = TrackStatus.REJECTED_NONFINITE
@@ -566,6 +571,7 @@ class ObstacleTracker:
                 if nis > self._gate:
                     status = TrackStatus.REJECTED_OUTLIER
                     self._nis_window.append(self._gate)
+                    self._calibration = None
                     self._rejections += 1
                     if self._reinit_after is not None and self._rejections >= self._reinit_after:
                         self._initialise(z, R3)  # the belief is what is wrong: start again from z
@@ -584,6 +590,7 @@ class ObstacleTracker:
             kf.P = 0.5 * (kf.P + kf.P.T)
             if status is TrackStatus.UPDATED and self.last_nis is not None:
                 self._nis_window.append(self.last_nis)
+                self._calibration = None
 
         self.last_status = status
         self._belief = Belief._trusted(kf.x[:, 0].copy(), np.array(kf.P), self.calibration)

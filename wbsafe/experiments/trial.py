@@ -50,6 +50,7 @@ from wbsafe.exceptions import ParameterError
 from wbsafe.experiments import metrics
 from wbsafe.experiments.truth import GroundTruthDistance, stand_ins
 from wbsafe.filter import FilterStatus, Obstacle, SafetyFilter
+from wbsafe.geometry import ObstaclePairs
 from wbsafe.nominal import NominalController, make_nominal
 from wbsafe.robot import KinematicState, Robot
 from wbsafe.scenario import NOMINAL_NAMES, SIM_MODES, UNFILTERED, Scenario, load_scenario
@@ -348,17 +349,21 @@ def _streams(seed: int, m: int) -> tuple[list[np.random.Generator], np.random.Ge
 
 # ------------------------------------------------------------------------ the steps of a trial
 def _true_distances(truth: GroundTruthDistance, q: FloatArray, kin: KinematicState, P: FloatArray,
-                    radii: FloatArray, halves: list[FloatArray | None], environment: tuple[Any, ...]
-                    ) -> tuple[FloatArray, float]:
+                    radii: FloatArray, halves: list[FloatArray | None], environment: tuple[Any, ...],
+                    pairs: ObstaclePairs | None = None) -> tuple[FloatArray, float]:
     """Per link, the smallest true distance [m] to the obstacles (spheres, capsules at their
     true axes) and the cell's solids, and the smallest link-solid distance (inf: no solids;
-    the links on the fixed base are not checked against the cell, they stand on it)."""
+    the links on the fixed base are not checked against the cell, they stand on it).
+    ``pairs``: ``kin.obstacle_pairs(P, radii)`` when every obstacle is a sphere, if made
+    already."""
     robot = kin.robot
     d = np.full(len(robot.capsules), np.inf)
     spheres = np.array([j for j, h in enumerate(halves) if h is None], dtype=np.int64)
     if len(spheres):
         Ps, Rs = P[spheres], radii[spheres]
-        d = truth.link_minimum(q, Ps, Rs, kin.obstacle_pairs(Ps, Rs))
+        if pairs is None or len(spheres) != len(halves):
+            pairs = kin.obstacle_pairs(Ps, Rs)
+        d = truth.link_minimum(q, Ps, Rs, pairs)
     bars = [StaticCapsule(P[j] - h, P[j] + h, radii[j]) for j, h in enumerate(halves) if h is not None]
     if bars:
         d = np.minimum(d, truth.shape_distances(q, kin, bars, np.ones(len(d), dtype=bool)).min(axis=1))
@@ -371,16 +376,19 @@ def _true_distances(truth: GroundTruthDistance, q: FloatArray, kin: KinematicSta
 
 
 def _true_cbf(barrier: Barrier, u: FloatArray, kin: KinematicState, P: FloatArray, V: FloatArray,
-              radii: FloatArray, halves: list[FloatArray | None], influence: float) -> float:
+              radii: FloatArray, halves: list[FloatArray | None], influence: float,
+              pairs: ObstaclePairs | None = None) -> float:
     """The largest ``G`` [m^2/s] of the command ``u`` under the true obstacle state over the
     filter's own pairs (its geometry ``kin``, within ``influence``; capsule obstacles as
-    the stand-ins the filter builds, here at the true state); NaN without such pairs."""
+    the stand-ins the filter builds, here at the true state); NaN without such pairs.
+    ``pairs``: ``kin.obstacle_pairs(P, radii)`` when every obstacle is a sphere, if made
+    already."""
     if any(h is not None for h in halves):
         Pt, Vt, Rt, owner = stand_ins(kin, P, V, radii, halves)
         fp = kin.obstacle_pairs(Pt, Rt, owner=owner)
     else:
         Pt, Vt = P, V
-        fp = kin.obstacle_pairs(P, radii)
+        fp = kin.obstacle_pairs(P, radii) if pairs is None else pairs
     sel = (fp.distance <= influence) & ~kin.robot.capsule_fixed[fp.capsule]
     if not sel.any():
         return math.nan
@@ -436,9 +444,10 @@ class _Perception:
             if isinstance(rd, CameraReading):
                 c["out_of_view"] += int(rd.out_of_view.sum())
                 c["occluded"] += int(rd.occluded.sum())
+        finite = np.isfinite(rd.y).all(axis=1).tolist()
         for j, trk in enumerate(self.trackers):
             y = rd.y[j]
-            has = bool(np.all(np.isfinite(y)))
+            has = finite[j]
             if not trk.initialised and not has:
                 self.track_labels.append("unknown")
                 continue
@@ -502,6 +511,7 @@ def run_trial(
     if sc.environment:
         fkw.setdefault("environment", sc.environment)
     halves = sc.obstacle_half_segments
+    all_spheres = all(h is None for h in halves)
     sf: SafetyFilter | None = None
     if method != UNFILTERED:
         sf = SafetyFilter(robot, method=method, **fkw)
@@ -571,7 +581,9 @@ def run_trial(
 
         # ---- ground truth distances (exact below exact_distance, lower bounds above)
         td = time.perf_counter()
-        link_d[k], env_d[k] = _true_distances(truth, q, kin, P, radii, halves, sc.environment)
+        # every obstacle a sphere: the truth and the true CBF share the step's pairs
+        pairs = kin.obstacle_pairs(P, radii) if m and all_spheres else None
+        link_d[k], env_d[k] = _true_distances(truth, q, kin, P, radii, halves, sc.environment, pairs)
         t_dist.append(time.perf_counter() - td)
 
         # ---- outcome checks at this state
@@ -617,7 +629,7 @@ def run_trial(
             # ---- the CBF condition under the true obstacle state, on the filter's own geometry
             if m:
                 gmax[k] = _true_cbf(barrier, u, filter_robot.kinematics(q) if filter_robot is not robot else kin,
-                                    P, V, radii, halves, influence)
+                                    P, V, radii, halves, influence, pairs if filter_robot is robot else None)
                 viol[k] = bool(gmax[k] > G_TOL)
 
         if log is not None:

@@ -5,6 +5,7 @@ filter sees them at the true state (the stand-ins of capsule obstacles).
 
 from __future__ import annotations
 
+import math
 import weakref
 from collections.abc import Sequence
 from typing import Any
@@ -112,25 +113,28 @@ class GroundTruthDistance:
         oMg = robot.collision_data.oMg
         T2: dict[int, Any] = {}
         spheres: dict[int, Any] = {}
+        exact, bound_distance = self.exact_distance, self.bound_distance
         for k in links.tolist():
-            row = D[k]
-            best = np.inf
-            placed = [(gi, g, hull, coal.Transform3s(oMg[gi].rotation, oMg[gi].translation))
-                      for gi, g, hull in self.geoms[k]]
-            for j in np.argsort(row, kind="stable").tolist():
+            row = D[k].tolist()
+            best = math.inf
+            contained = bool(self.contained[k])
+            placed = []
+            for gi, g, hull in self.geoms[k]:
+                placed.append((g, hull, coal.Transform3s(oMg[gi])))
+            for j in sorted(range(m), key=row.__getitem__):  # stable: np.argsort(kind="stable")'s order
                 bound = row[j]
-                if bound >= self.bound_distance:
+                if bound >= bound_distance:
                     best = min(best, bound)  # recorded as the capsule bound, as distances() does
                     break
-                if bound >= best and self.contained[k]:
+                if bound >= best and contained:
                     break  # this sphere and every farther one cannot lower the link's minimum
                 if j not in T2:
                     T2[j] = coal.Transform3s(self._eye, centres[j])
                     spheres[j] = coal.Sphere(float(radii[j]))
-                d_link = np.inf
-                for _gi, g, hull, T1 in placed:
-                    d = self._distance(hull, T1, spheres[j], T2[j]) if hull is not None else -np.inf
-                    if d < self.exact_distance:
+                d_link = math.inf
+                for g, hull, T1 in placed:
+                    d = self._distance(hull, T1, spheres[j], T2[j]) if hull is not None else -math.inf
+                    if d < exact:
                         d = self._distance(g, T1, spheres[j], T2[j])
                     d_link = min(d_link, d)
                 best = min(best, d_link)

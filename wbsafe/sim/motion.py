@@ -313,14 +313,16 @@ class RandomWalkMotion(MotionModel):
         self.step_size = float(step)
         self.bound = float(bound)
         self._p = self.centre.copy()
+        self._lo, self._hi = self.centre - self.bound, self.centre + self.bound
 
     def _reset(self, rng: np.random.Generator) -> None:
         self._p = self.centre.copy()
         self._v = np.zeros(3)
+        self._lo, self._hi = self.centre - self.bound, self.centre + self.bound
 
     def _advance(self, dt: float, rng: np.random.Generator) -> None:
         dx = rng.uniform(-self.step_size, self.step_size, 3)
-        p = np.clip(self._p + dx, self.centre - self.bound, self.centre + self.bound)
+        p = np.minimum(np.maximum(self._p + dx, self._lo), self._hi)  # np.clip, without its overhead
         self._v = (p - self._p) / dt
         self._p = p
 
@@ -373,7 +375,7 @@ class RandomAccelerationMotion(MotionModel):
         lo, hi = self._lo, self._hi
         below, above = p < lo, p > hi
         p = np.where(below, 2.0 * lo - p, np.where(above, 2.0 * hi - p, p))
-        p = np.clip(p, lo, hi)  # a step longer than the box
+        p = np.minimum(np.maximum(p, lo), hi)  # np.clip: a step longer than the box
         v = np.where(below | above, -v, v)
         self._p, self._v = p, v
 
