@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wbsafe.estimation import ObstacleTracker
+from wbsafe.estimation import ObstacleTracker, TrackStatus
 from wbsafe.exceptions import CovarianceError, ParameterError, ShapeError
 from wbsafe.filter import AUTO_KAPPA, Obstacle, SafetyFilter
 from wbsafe.sim.sensors import CameraSensor
@@ -112,6 +112,34 @@ def test_calibration_tracks_an_understated_noise(true_factor: float, low: float,
         cal.append(b.calibration)
     assert low < float(np.median(cal[50:])) < high
     assert ObstacleTracker(0.02, 0.01).update(np.zeros(3)).calibration == 1.0  # no innovation yet
+
+
+def test_calibration_is_the_window_formula_after_every_update():
+    """The tracker keeps its calibration between changes of its NIS window: after every
+    reading, gated reading, prediction and restart it equals the formula on the window."""
+    from wbsafe.estimation import _CALIBRATION_MIN_SHRINK, _chi2_lower
+
+    def formula(t: ObstacleTracker) -> float:
+        w = list(t._nis_window)
+        if not w:
+            return 1.0
+        c = sum(w) / _chi2_lower(3 * len(w))
+        return float(min(max(c, 0.25 if len(w) >= _CALIBRATION_MIN_SHRINK else 1.0), 100.0))
+
+    t = ObstacleTracker(0.02, 0.01, accel_psd=0.01, gate_prob=0.99, calibration_window=30)
+    rng = np.random.default_rng(5)
+    seen, statuses = [], set()
+    for i in range(150):
+        if i == 90:
+            t.reset()  # the window belongs to the sensor: a restart clears it here too
+            assert t.update(np.zeros(3)).calibration == 1.0
+        y = None if i % 5 == 4 else rng.normal(scale=0.01 * (8.0 if i % 13 == 0 else 1.0), size=3)
+        b = t.update(y)
+        assert b.calibration == t.calibration == formula(t), i
+        seen.append(b.calibration)
+        statuses.add(t.last_status)
+    assert len(set(seen)) > 40  # it moves with the window
+    assert {TrackStatus.UPDATED, TrackStatus.REJECTED_OUTLIER, TrackStatus.PREDICTED} <= statuses
 
 
 def test_kappa_auto_scales_each_covariance_by_its_calibration(ur3):
