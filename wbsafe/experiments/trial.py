@@ -444,7 +444,7 @@ class _Perception:
             if isinstance(rd, CameraReading):
                 c["out_of_view"] += int(rd.out_of_view.sum())
                 c["occluded"] += int(rd.occluded.sum())
-        finite = np.isfinite(rd.y).all(axis=1).tolist()
+        finite: list[bool] = np.isfinite(rd.y).all(axis=1).tolist()
         for j, trk in enumerate(self.trackers):
             y = rd.y[j]
             has = finite[j]
