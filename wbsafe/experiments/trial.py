@@ -444,7 +444,7 @@ class _Perception:
             if isinstance(rd, CameraReading):
                 c["out_of_view"] += int(rd.out_of_view.sum())
                 c["occluded"] += int(rd.occluded.sum())
-        finite: list[bool] = np.isfinite(rd.y).all(axis=1).tolist()
+        finite = [bool(f) for f in np.isfinite(rd.y).all(axis=1)]
         for j, trk in enumerate(self.trackers):
             y = rd.y[j]
             has = finite[j]
