@@ -444,7 +444,7 @@ class _Perception:
             if isinstance(rd, CameraReading):
                 c["out_of_view"] += int(rd.out_of_view.sum())
                 c["occluded"] += int(rd.occluded.sum())
-        finite = [bool(f) for f in np.isfinite(rd.y).all(axis=1)]
+        finite = np.asarray(np.isfinite(rd.y).all(axis=1)).tolist()  # one check for every reading
         for j, trk in enumerate(self.trackers):
             y = rd.y[j]
             has = finite[j]
