@@ -66,6 +66,10 @@ def test_random_walk_is_the_papers() -> None:
     assert np.all(np.abs(np.diff(P, axis=0)) <= 0.005 + 1e-15)
     assert np.abs(P - [0.1, 0.0, 0.5]).max() > 0.009  # it does reach the bound
     np.testing.assert_allclose(V[1:], np.diff(P, axis=0) * 240)
+    m.bound = 0.0  # read again at the next reset: a walk of bound 0 stays at its centre
+    m.centre = np.array([0.3, 0.1, 0.2])
+    P, _ = trajectory(m, 4, 50, dt=1 / 240)
+    np.testing.assert_array_equal(P, np.tile([0.3, 0.1, 0.2], (51, 1)))
 
 
 def test_sinusoid_velocity_is_the_derivative() -> None:

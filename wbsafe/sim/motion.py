@@ -297,7 +297,8 @@ class RandomWalkMotion(MotionModel):
     Every :meth:`step`: ``x <- clip(x + U(-step, step)^3, centre - bound, centre + bound)``
     per axis, starting at ``centre``. ``step`` [m] is per call (per control step), as in the
     paper's released code (U(-0.005, 0.005) m at 240 Hz, bound 0.01 m). The velocity is the
-    last displacement over ``dt``.
+    last displacement over ``dt``. ``centre`` and ``bound`` are read at construction and at
+    :meth:`reset` (a change between resets takes effect at the next one).
     """
 
     kind = "random-walk"
@@ -332,7 +333,8 @@ class RandomAccelerationMotion(MotionModel):
 
     The box is ``start ± half_extent`` [m]; at a wall the position is reflected back inside
     and that velocity component flips sign. The speed is capped at ``max_speed`` [m/s].
-    ``velocity`` [m/s] is the initial velocity.
+    ``velocity`` [m/s] is the initial velocity. The parameters are read at construction and
+    at :meth:`reset` (a change between resets takes effect at the next one).
     """
 
     kind = "random-acceleration"
@@ -365,6 +367,7 @@ class RandomAccelerationMotion(MotionModel):
     def _reset(self, rng: np.random.Generator) -> None:
         self._p = self.start.copy()
         self._v = self.v0.copy()
+        self._lo, self._hi = self.start - self.half_extent, self.start + self.half_extent
 
     def _advance(self, dt: float, rng: np.random.Generator) -> None:
         v = self._v + self.accel_std * dt * rng.standard_normal(3)
