@@ -468,6 +468,12 @@ class ObstacleTracker:
                 self._calibration = float(min(max(c, 0.25 if n >= _CALIBRATION_MIN_SHRINK else 1.0), 100.0))
         return self._calibration
 
+    def _record_nis(self, nis: float) -> None:
+        """One normalised innovation into the calibration window (the kept calibration is
+        computed again on its next read)."""
+        self._nis_window.append(nis)
+        self._calibration = None
+
     def _initialise(self, z: NDArray[np.float64], R3: NDArray[np.float64]) -> None:
         """Belief ``N((z, 0), P0)``, or with ``init="prior"`` the prior ``N(0, P0)`` updated
         with ``z``; ``P0 = diag(init_pos_std^2 I, init_vel_std^2 I)``, the position block the
@@ -570,8 +576,7 @@ class ObstacleTracker:
                 self.last_nis = nis
                 if nis > self._gate:
                     status = TrackStatus.REJECTED_OUTLIER
-                    self._nis_window.append(self._gate)
-                    self._calibration = None
+                    self._record_nis(self._gate)
                     self._rejections += 1
                     if self._reinit_after is not None and self._rejections >= self._reinit_after:
                         self._initialise(z, R3)  # the belief is what is wrong: start again from z
@@ -589,8 +594,7 @@ class ObstacleTracker:
             # Rounding makes F P F^T + Q drift from symmetry over thousands of steps.
             kf.P = 0.5 * (kf.P + kf.P.T)
             if status is TrackStatus.UPDATED and self.last_nis is not None:
-                self._nis_window.append(self.last_nis)
-                self._calibration = None
+                self._record_nis(self.last_nis)
 
         self.last_status = status
         self._belief = Belief._trusted(kf.x[:, 0].copy(), np.array(kf.P), self.calibration)
