@@ -18,7 +18,6 @@ from typing import Literal, get_args
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2, norm
 
 from wbsafe.exceptions import CovarianceError, NonFiniteError, ParameterError, ShapeError
 
@@ -311,6 +310,8 @@ def tau(eps: float) -> float:
     Args:
         eps: Risk level in (0, 1).
     """
+    from scipy.stats import norm  # here: scipy.stats takes 0.8 s to import, on a cold start's critical path
+
     e = _check_eps(eps)
     return float(norm.pdf(norm.isf(e)) / e)
 
@@ -330,6 +331,8 @@ def chi3_tail_moments(eps: float) -> tuple[float, float]:
     Returns:
         ``(m1, m2)``, dimensionless.
     """
+    from scipy.stats import chi2  # here, as in tau
+
     e = _check_eps(eps)
     c = float(chi2.isf(e, 3))
     m1 = 2.0 * math.sqrt(2.0 / math.pi) * float(chi2.sf(c, 4)) / e

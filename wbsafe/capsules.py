@@ -21,8 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize
-from scipy.spatial import ConvexHull, QhullError
 
 FloatArray = NDArray[np.float64]
 
@@ -80,6 +78,8 @@ def _point_segment_distance(points: FloatArray, a: FloatArray, b: FloatArray) ->
 @functools.lru_cache(maxsize=1)
 def _unit_circumscribed_sphere_points() -> FloatArray:
     """Vertices of a polytope whose hull contains the unit sphere (a scaled icosphere)."""
+    from scipy.spatial import ConvexHull  # here: scipy takes 0.3 s to import
+
     t = (1.0 + 5.0**0.5) / 2.0
     verts = [
         (-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0),
@@ -171,6 +171,8 @@ def min_enclosing_circle(points: FloatArray) -> tuple[FloatArray, float]:
     The point order is shuffled with a fixed seed, so the result is deterministic.
     Returns ``(centre (2,), radius)``; the radius is padded by 1e-12 relative.
     """
+    from scipy.spatial import ConvexHull, QhullError  # here: scipy takes 0.3 s to import
+
     pts = np.asarray(points, dtype=float)
     if len(pts) >= 4:
         try:
@@ -247,6 +249,9 @@ def fit_capsule_to_points(points: FloatArray, link: str = "") -> Capsule:
     per axis so that each point is within the radius, and the radius is padded by
     ``CONTAINMENT_TOL``.
     """
+    from scipy.optimize import minimize  # here: scipy takes 0.3 s to import
+    from scipy.spatial import ConvexHull, QhullError
+
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
         raise ValueError(f"points must have shape (n, 3) with n >= 1, got {pts.shape}")
@@ -311,6 +316,8 @@ def fit_link_capsule(link: str, geometry: LinkGeometry) -> Capsule:
 
 def convex_hull_volume(points: FloatArray) -> float:
     """Volume of the convex hull of ``points`` (n, 3) [m^3]; 0 for degenerate sets."""
+    from scipy.spatial import ConvexHull, QhullError  # here: scipy takes 0.3 s to import
+
     try:
         return float(ConvexHull(points).volume)
     except (QhullError, ValueError):

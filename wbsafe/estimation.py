@@ -55,9 +55,7 @@ from enum import StrEnum
 from typing import Any
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2
 
 from wbsafe._frozen import assemble
 from wbsafe.ambiguity import validate_covariance
@@ -218,6 +216,8 @@ _CALIBRATION_MIN_SHRINK = 5
 @functools.lru_cache(maxsize=64)
 def _chi2_lower(dof: int) -> float:
     """The 5 % quantile of chi-square with ``dof`` degrees of freedom."""
+    from scipy.stats import chi2  # here: scipy.stats takes 0.8 s to import (wbsafe.jit's child needs none)
+
     return float(chi2.ppf(0.05, dof))
 
 
@@ -361,8 +361,13 @@ class ObstacleTracker:
             g = float(gate_prob)
             if not (0.0 < g <= 1.0):
                 raise ParameterError(f"gate_prob must be in (0, 1] (1: no gate); got {gate_prob!r}")
+            from scipy.stats import chi2
+
             self._gate = math.inf if g == 1.0 else float(chi2.ppf(g, 3))
         self._gate_prob = gate_prob
+
+        from filterpy.kalman import KalmanFilter  # here: filterpy imports scipy.stats (0.8 s), which the
+        # compiled kernels' importers (wbsafe.jit's child process) do not need
 
         kf = KalmanFilter(dim_x=6, dim_z=3)
         eye3 = np.eye(3)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy import sparse
 
 from wbsafe.solvers.base import ConicProblem, Solution, SolverBackend
 
@@ -31,6 +30,7 @@ class ClarabelBackend(SolverBackend):
 
     def solve(self, problem: ConicProblem) -> Solution:
         import clarabel
+        from scipy import sparse  # here, as clarabel: neither is needed until the first solve
 
         t0 = time.perf_counter()
         n = problem.n
