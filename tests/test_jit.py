@@ -86,3 +86,23 @@ def test_no_child_left_behind(panda: wbsafe.Robot, monkeypatch: pytest.MonkeyPat
     monkeypatch.setattr(numba.config, "DISABLE_JIT", 1)
     monkeypatch.setenv("WBSAFE_CACHE_DIR", str(tmp_path / "other"))
     assert jit.start_child() is False and jit.precompile(panda, ["drcbf-tight"]) is False
+
+
+def test_the_kernels_import_without_scipy_stats_or_filterpy() -> None:
+    """The child process of :func:`wbsafe.jit.precompile` imports the kernels first thing,
+    on a cold start's critical path: scipy.stats (0.8 s) and filterpy (which imports it)
+    are imported where they are used, not by the kernels' modules."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import wbsafe.jit, wbsafe.filter._kernels, wbsafe.solvers.cutting_planes; "
+            "print(sorted(m for m in ('scipy.stats', 'scipy.optimize', 'scipy.spatial', 'filterpy') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]", out.stdout
+    # and the modules that need them still work once imported
+    from wbsafe.ambiguity import tau
+    from wbsafe.estimation import ObstacleTracker
+
+    assert tau(0.05) == pytest.approx(2.0627, abs=1e-4)
+    assert ObstacleTracker(0.01, 0.01, gate_prob=0.99).gate_threshold == pytest.approx(11.345, abs=1e-3)
