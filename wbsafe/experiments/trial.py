@@ -609,7 +609,6 @@ def run_trial(
             if idx:
                 est[k, idx] = [ob.position for ob in obstacles]
                 radius_k[idx] = barrier.effective_radii(radii[idx], np.array([ob.belief.cov for ob in obstacles]))
-            if idx:
                 eff[k] = float(np.mean(radius_k[idx]))
 
             # ---- control

@@ -66,6 +66,23 @@ class GroundTruthDistance:
         self._coal.distance(g, T1, sphere, T2, self._req, self._res)
         return float(self._res.min_distance)
 
+    def _placed(self, k: int, oMg: Any) -> list[tuple[Any, Any, Any]]:
+        """Capsule row ``k``'s collision geometries as ``(geometry, hull or None, placement)``
+        at the placements ``oMg`` (Pinocchio's, updated for this ``q``)."""
+        return [(g, hull, self._coal.Transform3s(oMg[gi])) for gi, g, hull in self.geoms[k]]
+
+    def _link_to(self, placed: list[tuple[Any, Any, Any]], other: Any, T2: Any) -> float:
+        """The link's distance [m] to one Coal object ``other`` at ``T2`` (a sphere, a solid):
+        per geometry its hull's, and the geometry's own where the hull is closer than
+        ``exact_distance``; the smallest over them."""
+        best = math.inf
+        for g, hull, T1 in placed:
+            d = self._distance(hull, T1, other, T2) if hull is not None else -math.inf
+            if d < self.exact_distance:
+                d = self._distance(g, T1, other, T2)
+            best = min(best, d)
+        return best
+
     def distances(self, q: FloatArray, centres: FloatArray, radii: FloatArray, pairs: Any) -> FloatArray:
         """(L, m) distances at ``q`` to spheres ``centres`` (m, 3), ``radii`` (m,) [m].
 
@@ -82,18 +99,12 @@ class GroundTruthDistance:
         oMg = robot.collision_data.oMg
         T2 = [coal.Transform3s(self._eye, centres[j]) for j in range(m)]
         spheres = [coal.Sphere(float(r)) for r in radii]
+        placed: dict[int, list[tuple[Any, Any, Any]]] = {}
         for k, j in zip(rows.tolist(), cols.tolist(), strict=True):
-            best = np.inf
-            for gi, g, hull in self.geoms[k]:
-                M = oMg[gi]
-                T1 = coal.Transform3s(M.rotation, M.translation)
-                d = self._distance(hull, T1, spheres[j], T2[j]) if hull is not None else -np.inf
-                if d < self.exact_distance:
-                    d = self._distance(g, T1, spheres[j], T2[j])
-                best = min(best, d)
-            D[k, j] = best
+            if k not in placed:
+                placed[k] = self._placed(k, oMg)
+            D[k, j] = self._link_to(placed[k], spheres[j], T2[j])
         return D
-
 
     def link_minimum(self, q: FloatArray, centres: FloatArray, radii: FloatArray, pairs: Any) -> FloatArray:
         """(L,) per link the smallest of :meth:`distances` over the spheres, equal to
@@ -113,14 +124,12 @@ class GroundTruthDistance:
         oMg = robot.collision_data.oMg
         T2: dict[int, Any] = {}
         spheres: dict[int, Any] = {}
-        exact, bound_distance = self.exact_distance, self.bound_distance
+        bound_distance = self.bound_distance
         for k in links.tolist():
             row = D[k].tolist()
             best = math.inf
             contained = bool(self.contained[k])
-            placed = []
-            for gi, g, hull in self.geoms[k]:
-                placed.append((g, hull, coal.Transform3s(oMg[gi])))
+            placed = self._placed(k, oMg)
             for j in sorted(range(m), key=row.__getitem__):  # stable: np.argsort(kind="stable")'s order
                 bound = row[j]
                 if bound >= bound_distance:
@@ -131,13 +140,7 @@ class GroundTruthDistance:
                 if j not in T2:
                     T2[j] = coal.Transform3s(self._eye, centres[j])
                     spheres[j] = coal.Sphere(float(radii[j]))
-                d_link = math.inf
-                for g, hull, T1 in placed:
-                    d = self._distance(hull, T1, spheres[j], T2[j]) if hull is not None else -math.inf
-                    if d < exact:
-                        d = self._distance(g, T1, spheres[j], T2[j])
-                    d_link = min(d_link, d)
-                best = min(best, d_link)
+                best = min(best, self._link_to(placed, spheres[j], T2[j]))
             best_link[k] = best
         return best_link
 
@@ -167,15 +170,7 @@ class GroundTruthDistance:
             T2 = coal.Transform3s(R, t)
             oMg = robot.collision_data.oMg
             for k in rows.tolist():
-                best = np.inf
-                for gi, g, hull in self.geoms[k]:
-                    M = oMg[gi]
-                    T1 = coal.Transform3s(M.rotation, M.translation)
-                    d = self._distance(hull, T1, geom, T2) if hull is not None else -np.inf
-                    if d < self.exact_distance:
-                        d = self._distance(g, T1, geom, T2)
-                    best = min(best, d)
-                D[k, si] = best
+                D[k, si] = self._link_to(self._placed(k, oMg), geom, T2)
         return D
 
 
